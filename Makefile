@@ -3,6 +3,8 @@ PYTHON ?= python3.11
 VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
+# two pytest workers on two cores: one BLAS/OpenMP thread each, or they oversubscribe
+THREADS := OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 MKL_NUM_THREADS=1
 
 .PHONY: setup demo test test-slow lint format bench clean
 
@@ -20,11 +22,11 @@ demo: setup
 	$(PY) -m sagin_envs demo --out out
 
 test: setup
-	$(PY) -m pytest -m "not slow" -n 2
+	$(THREADS) $(PY) -m pytest -m "not slow" -n 2
 
 # exit code 5 means "no tests collected", which is not a failure for an optional tier
 test-slow: setup
-	$(PY) -m pytest -m slow -n 2 || [ $$? -eq 5 ]
+	$(THREADS) $(PY) -m pytest -m slow -n 2 || [ $$? -eq 5 ]
 
 lint: setup
 	$(VENV)/bin/ruff check .

@@ -43,26 +43,38 @@ def validate_action(action: Any, config: SystemConfig, num_copies: int | None) -
         keys = sorted(action.keys()) if hasattr(action, "keys") else type(action).__name__
         raise ValueError(f"action must be a dict with keys ['flight', 'ris'], got {keys}")
     batch = (num_copies,) if num_copies is not None else ()
-    flight = np.asarray(action["flight"], dtype=np.float64)
+    try:
+        flight = np.asarray(action["flight"])
+        real = flight.dtype.kind in "biuf"  # complex, strings, objects: never cast silently
+    except ValueError:  # ragged nested sequences
+        real = False
+    if not real:
+        raise ValueError(f"action['flight'] must be an array of real numbers, got {action['flight']!r}")
+    flight = flight.astype(np.float64)
     if flight.shape != (*batch, 2):
         raise ValueError(f"action['flight'] must have shape {(*batch, 2)}, got {flight.shape}")
     if not np.all(np.isfinite(flight)):
         raise ValueError(f"action['flight'] must be finite, got {flight}")
     if np.any(flight < -FLIGHT_TOLERANCE) or np.any(flight > 1.0 + FLIGHT_TOLERANCE):
         raise ValueError(f"action['flight'] values must lie in [0, 1], got min {flight.min()} max {flight.max()}")
-    ris = np.asarray(action["ris"])
+    try:
+        ris = np.asarray(action["ris"])
+    except ValueError:  # ragged nested sequences
+        message = f"action['ris'] must be an array of integer phase indices, got {action['ris']!r}"
+        raise ValueError(message) from None
     shape = (*batch, config.n_elements)
     if ris.shape != shape:
         raise ValueError(f"action['ris'] must have shape {shape}, got {ris.shape}")
     if not np.issubdtype(ris.dtype, np.integer):
         if not np.issubdtype(ris.dtype, np.floating) or not np.all(np.isfinite(ris)) or np.any(ris != np.round(ris)):
             raise ValueError(f"action['ris'] must hold integer phase indices, got dtype {ris.dtype}")
-    ris = ris.astype(np.int64)
+    # range check before the cast to int64, which would wrap huge values around
     if np.any(ris < 0) or np.any(ris >= config.phase_levels):
         raise ValueError(
             f"action['ris'] phase indices must lie in [0, {config.phase_levels - 1}], "
             f"got min {ris.min()} max {ris.max()}"
         )
+    ris = ris.astype(np.int64)
     flight = np.clip(flight, 0.0, 1.0).reshape(-1, 2)
     return flight, ris.reshape(-1, config.n_elements)
 

@@ -32,8 +32,10 @@ from sagin_envs.config import SystemConfig
 
 def complex_normal(rng: np.random.Generator, shape: tuple[int, ...]) -> np.ndarray:
     """Samples of CN(0, 1): real and imaginary parts N(0, 1/2)."""
+    # (..., 2) float64 pairs reinterpreted as complex128 in place: no temporary arrays.
     draws = rng.standard_normal((*shape, 2))
-    return (draws[..., 0] + 1j * draws[..., 1]) * math.sqrt(0.5)
+    draws *= math.sqrt(0.5)
+    return draws.view(np.complex128)[..., 0]
 
 
 def port_correlation(ports: tuple[int, int], fas_size: tuple[float, float]) -> np.ndarray:
@@ -87,6 +89,13 @@ class LoSModel(Protocol):
         wavelengths apart), as with the paper's all-ones Hbar^RU.
         """
 
+    def ru_steering(self, uav: np.ndarray, users: np.ndarray) -> np.ndarray:
+        """hbar^RU_{k, m}, the RU LoS of every user at every element: (B, K, M) complex, unit modulus.
+
+        ``project(weights, uav, users)`` equals ``einsum("bm,bkm->bk", weights, ru_steering(uav, users))``;
+        reference policies use it to co-phase the RIS for a set of users.
+        """
+
 
 class OnesLoS:
     """The paper's LoS: hbar^LR = 1_M and Hbar^RU = 1_{M x H} (constant phases are optimal)."""
@@ -99,6 +108,9 @@ class OnesLoS:
 
     def project(self, weights: np.ndarray, uav: np.ndarray, users: np.ndarray) -> np.ndarray:
         return np.broadcast_to(weights.sum(axis=-1, keepdims=True), users.shape[:2])
+
+    def ru_steering(self, uav: np.ndarray, users: np.ndarray) -> np.ndarray:
+        return np.ones((*users.shape[:2], self.n_elements), dtype=np.complex128)
 
 
 def ris_grid(n_elements: int) -> tuple[int, int]:
@@ -131,8 +143,10 @@ class UPALoS:
         return self._steering(satellite - uav)
 
     def project(self, weights: np.ndarray, uav: np.ndarray, users: np.ndarray) -> np.ndarray:
-        steering = self._steering(users - uav[:, None, :])  # (B, K, M)
-        return np.einsum("bm,bkm->bk", weights, steering)
+        return np.einsum("bm,bkm->bk", weights, self.ru_steering(uav, users))
+
+    def ru_steering(self, uav: np.ndarray, users: np.ndarray) -> np.ndarray:
+        return self._steering(users - uav[:, None, :])  # (B, K, M)
 
 
 LOS_MODELS: dict[str, type] = {"ones": OnesLoS, "upa": UPALoS}
