@@ -1,0 +1,381 @@
+"""Policies for FedPG: an actor-only MLP with a layer partition for personalisation.
+
+Paper Sec. V.A: three hidden layers of 1024, 512 and 256 Tanh units; two Beta
+distributions for the UAV flight control and M = 120 categoricals of C = 50 levels for
+the RIS phases. Alg. 1 and Sec. IV.C: the network is split into layers z = 0..Z-1, and
+node n keeps its own parameters for z < e_n and takes the global ones otherwise;
+:meth:`FedPolicy.layer_groups` gives that split.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from functools import partial
+from typing import Any
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.distributions import (
+    BernoulliDistribution,
+    CategoricalDistribution,
+    DiagGaussianDistribution,
+    Distribution,
+    MultiCategoricalDistribution,
+)
+from stable_baselines3.common.policies import BasePolicy
+from stable_baselines3.common.torch_layers import BaseFeaturesExtractor, FlattenExtractor
+from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
+from torch import nn
+
+from sb3_fed.distributions import (
+    HybridDistribution,
+    check_hybrid_action_space,
+    hybrid_to_env,
+    make_fed_distribution,
+)
+
+
+class FedPolicy(BasePolicy):
+    """
+    Actor-only policy for policy-gradient methods (FedPG, SVRPG, GPOMDP): no value function.
+
+    An MLP (paper Sec. V.A: 1024-512-256, Tanh) maps the features to the parameters of the
+    action distribution. The hybrid action ``Dict({"flight": Box(0, 1, (d,)),
+    "ris": MultiDiscrete([C] * M)})`` uses :class:`~sb3_fed.distributions.HybridDistribution`
+    (Beta flight actions, batched categorical phases); Box, Discrete, MultiDiscrete and
+    MultiBinary actions use SB3's standard distributions (diagonal Gaussian for Box).
+
+    Internally the hybrid action is one float tensor (batch, d + M); :meth:`predict`
+    returns the env's dict action instead.
+
+    For personalisation (paper Alg. 1) the parameters are partitioned into
+    ``Z = len(net_arch) + 1`` layers, see :meth:`layer_groups`.
+
+    :param observation_space: Observation space.
+    :param action_space: Action space.
+    :param lr_schedule: Learning rate schedule; ``lr_schedule(1)`` is the optimizer's learning rate.
+    :param net_arch: Units of each hidden layer (paper Sec. V.A: 1024, 512, 256).
+    :param activation_fn: Activation after each hidden layer (paper: Tanh).
+    :param output_activation: ``None`` (default) or ``"sigmoid"``: the paper's "Sigmoid output"
+        applied to the RIS logits, which caps each phase level's probability near
+        ``e / (e + C - 1)``. Only valid for the hybrid action.
+    :param ortho_init: Orthogonal initialisation as in SB3 (gain sqrt(2) for the hidden
+        layers and the features extractor, 0.01 for the output head, zero biases).
+    :param features_extractor_class: Features extractor to use.
+    :param features_extractor_kwargs: Keyword arguments to pass to the features extractor.
+    :param normalize_images: Whether to normalize images or not, dividing by 255.0 (True by default).
+    :param optimizer_class: The optimizer to use, ``th.optim.Adam`` by default.
+    :param optimizer_kwargs: Additional keyword arguments, excluding the learning rate, to pass
+        to the optimizer; as in SB3's ``ActorCriticPolicy``, Adam gets ``eps=1e-5`` when None.
+    """
+
+    def __init__(
+        self,
+        observation_space: spaces.Space,
+        action_space: spaces.Space,
+        lr_schedule: Schedule,
+        net_arch: Sequence[int] = (1024, 512, 256),
+        activation_fn: type[nn.Module] = nn.Tanh,
+        output_activation: str | None = None,
+        ortho_init: bool = True,
+        features_extractor_class: type[BaseFeaturesExtractor] = FlattenExtractor,
+        features_extractor_kwargs: dict[str, Any] | None = None,
+        normalize_images: bool = True,
+        optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
+        optimizer_kwargs: dict[str, Any] | None = None,
+    ):
+        if optimizer_kwargs is None:
+            optimizer_kwargs = {}
+            # Same default as SB3's ActorCriticPolicy, so PPO and FedPG runs compare like for like.
+            if optimizer_class == th.optim.Adam:
+                optimizer_kwargs["eps"] = 1e-5
+
+        super().__init__(
+            observation_space,
+            action_space,
+            features_extractor_class,
+            features_extractor_kwargs,
+            optimizer_class=optimizer_class,
+            optimizer_kwargs=optimizer_kwargs,
+            normalize_images=normalize_images,
+        )
+
+        self.is_hybrid = isinstance(action_space, spaces.Dict)
+        if output_activation is not None and not self.is_hybrid:
+            raise ValueError(
+                f"output_activation={output_activation!r} applies to the hybrid Dict action's RIS logits "
+                f"only; got action space {action_space}"
+            )
+        self.net_arch = [int(units) for units in net_arch]
+        self.activation_fn = activation_fn
+        self.output_activation = output_activation
+        self.ortho_init = ortho_init
+
+        self.features_extractor = self.make_features_extractor()
+        self.features_dim = self.features_extractor.features_dim
+
+        dist_kwargs = {"output_activation": output_activation} if self.is_hybrid else {}
+        self.action_dist = make_fed_distribution(action_space, **dist_kwargs)
+
+        self._build(lr_schedule)
+
+    def _build(self, lr_schedule: Schedule) -> None:
+        """
+        Create the hidden layers, the output head and the optimizer.
+
+        :param lr_schedule: Learning rate schedule; ``lr_schedule(1)`` is the initial learning rate.
+        """
+        layers: list[nn.Module] = []
+        in_dim = self.features_dim
+        for units in self.net_arch:
+            layers += [nn.Linear(in_dim, units), self.activation_fn()]
+            in_dim = units
+        self.policy_net = nn.Sequential(*layers)
+        self.latent_dim_pi = in_dim
+
+        self.log_std: nn.Parameter | None = None
+        if isinstance(self.action_dist, DiagGaussianDistribution):
+            self.action_net, self.log_std = self.action_dist.proba_distribution_net(latent_dim=in_dim)
+        elif isinstance(
+            self.action_dist,
+            HybridDistribution
+            | CategoricalDistribution
+            | MultiCategoricalDistribution
+            | BernoulliDistribution,
+        ):
+            self.action_net = self.action_dist.proba_distribution_net(latent_dim=in_dim)
+        else:
+            raise NotImplementedError(f"Unsupported distribution '{self.action_dist}'.")
+
+        if self.ortho_init:
+            module_gains = {
+                self.features_extractor: np.sqrt(2),
+                self.policy_net: np.sqrt(2),
+                self.action_net: 0.01,
+            }
+            for module, gain in module_gains.items():
+                module.apply(partial(self.init_weights, gain=gain))
+
+        self.optimizer = self.optimizer_class(self.parameters(), lr=lr_schedule(1), **self.optimizer_kwargs)  # type: ignore[call-arg]
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        data = super()._get_constructor_parameters()
+        data.update(
+            dict(
+                lr_schedule=self._dummy_schedule,  # not needed to load the policy alone
+                net_arch=self.net_arch,
+                activation_fn=self.activation_fn,
+                output_activation=self.output_activation,
+                ortho_init=self.ortho_init,
+                features_extractor_class=self.features_extractor_class,
+                features_extractor_kwargs=self.features_extractor_kwargs,
+                optimizer_class=self.optimizer_class,
+                optimizer_kwargs=self.optimizer_kwargs,
+            )
+        )
+        return data
+
+    # --- distribution -------------------------------------------------------------------
+
+    def _get_action_dist_from_latent(self, latent_pi: th.Tensor) -> Distribution:
+        """
+        :param latent_pi: Output of the last hidden layer.
+        :return: The action distribution, parametrised.
+        """
+        params = self.action_net(latent_pi)
+        if isinstance(self.action_dist, DiagGaussianDistribution):
+            return self.action_dist.proba_distribution(params, self.log_std)
+        return self.action_dist.proba_distribution(params)
+
+    def get_distribution(self, obs: PyTorchObs) -> Distribution:
+        """
+        :param obs: Observations (batch first).
+        :return: The action distribution for ``obs``.
+        """
+        features = self.extract_features(obs, self.features_extractor)
+        return self._get_action_dist_from_latent(self.policy_net(features))
+
+    def _prepare_actions(self, actions: th.Tensor) -> th.Tensor:
+        # Rollout buffers store Discrete actions as (batch, 1) floats; Categorical wants (batch,) ints.
+        if isinstance(self.action_dist, CategoricalDistribution):
+            return actions.long().flatten()
+        return actions
+
+    def forward(self, obs: th.Tensor, deterministic: bool = False) -> tuple[th.Tensor, th.Tensor]:
+        """
+        Sample actions and their log-likelihood.
+
+        :param obs: Observations (batch first).
+        :param deterministic: Whether to use the distribution's mode instead of sampling.
+        :return: Actions, shape (batch, *action_space.shape) or (batch, d + M) for the hybrid
+            action, and their log-likelihood, shape (batch,).
+        """
+        distribution = self.get_distribution(obs)
+        actions = distribution.get_actions(deterministic=deterministic)
+        log_prob = distribution.log_prob(actions)
+        if not self.is_hybrid:
+            actions = actions.reshape((-1, *self.action_space.shape))  # type: ignore[misc]
+        return actions, log_prob
+
+    def log_prob(self, obs: PyTorchObs, actions: th.Tensor) -> th.Tensor:
+        """
+        Log-likelihood log pi(a | s) of the given actions (the term of the GPOMDP estimator, paper Sec. IV.A).
+
+        :param obs: Observations (batch first).
+        :param actions: Actions as returned by :meth:`forward` (flat float tensor for the hybrid action).
+        :return: Tensor of shape (batch,).
+        """
+        return self.get_distribution(obs).log_prob(self._prepare_actions(actions))
+
+    def entropy(self, obs: PyTorchObs) -> th.Tensor:
+        """
+        :param obs: Observations (batch first).
+        :return: Entropy of the action distribution, shape (batch,).
+        """
+        entropy = self.get_distribution(obs).entropy()
+        assert entropy is not None
+        return entropy
+
+    def evaluate_actions(self, obs: PyTorchObs, actions: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
+        """
+        Log-likelihood and entropy in one forward pass (SB3's ``evaluate_actions`` without values).
+
+        :param obs: Observations (batch first).
+        :param actions: Actions as returned by :meth:`forward`.
+        :return: Log-likelihood and entropy, each of shape (batch,).
+        """
+        distribution = self.get_distribution(obs)
+        entropy = distribution.entropy()
+        assert entropy is not None
+        return distribution.log_prob(self._prepare_actions(actions)), entropy
+
+    def _predict(self, observation: PyTorchObs, deterministic: bool = False) -> th.Tensor:
+        """
+        :param observation: Observations as a tensor (batch first).
+        :param deterministic: Whether to use the distribution's mode instead of sampling.
+        :return: Actions (flat float tensor for the hybrid action).
+        """
+        return self.get_distribution(observation).get_actions(deterministic=deterministic)
+
+    def predict(
+        self,
+        observation: np.ndarray | dict[str, np.ndarray],
+        state: tuple[np.ndarray, ...] | None = None,
+        episode_start: np.ndarray | None = None,
+        deterministic: bool = False,
+    ) -> tuple[np.ndarray | dict[str, np.ndarray], tuple[np.ndarray, ...] | None]:
+        """
+        Get the policy action from an observation, as SB3's ``BasePolicy.predict``.
+
+        For the hybrid action the result is the env's dict action:
+        ``{"flight": float32 (n, d), "ris": int64 (n, M)}``, or unbatched arrays for a single
+        observation. Other spaces behave exactly as in SB3 (Box actions clipped to bounds).
+
+        :param observation: The input observation (single or batched).
+        :param state: The last hidden states (unused, no recurrence; returned unchanged).
+        :param episode_start: The last masks (unused, no recurrence).
+        :param deterministic: Whether or not to return deterministic actions.
+        :return: The action and the (unchanged) state.
+        """
+        if not self.is_hybrid:
+            return super().predict(observation, state, episode_start, deterministic)
+
+        self.set_training_mode(False)
+        if isinstance(observation, tuple) and len(observation) == 2 and isinstance(observation[1], dict):
+            raise ValueError(
+                "You have passed a tuple (obs, info) to predict() instead of an observation: "
+                "use `obs, info = env.reset()` and pass `obs`."
+            )
+        obs_tensor, vectorized_env = self.obs_to_tensor(observation)
+        with th.no_grad():
+            actions = self._predict(obs_tensor, deterministic=deterministic)
+        assert isinstance(self.action_dist, HybridDistribution)
+        env_actions = hybrid_to_env(actions.cpu().numpy(), flight_dim=self.action_dist.flight_dim)
+        if not vectorized_env:
+            env_actions = {key: value[0] for key, value in env_actions.items()}
+        return env_actions, state
+
+    # --- layer partition (paper Alg. 1) ---------------------------------------------------
+
+    @property
+    def n_layers(self) -> int:
+        """Number Z of layers of the partition: the hidden layers, then the output head(s)."""
+        return len(self.net_arch) + 1
+
+    def layer_groups(self) -> list[list[str]]:
+        """
+        Partition of the parameter names into the paper's layers z = 0..Z-1 (Alg. 1).
+
+        Group z < Z - 1 holds hidden layer z (its Linear weight and bias, and any parameters of
+        the modules that follow it before the next Linear); group 0 also holds the features
+        extractor's parameters. Group Z - 1 holds every output head (``action_net`` and, for
+        Box actions, ``log_std``), so the heads always move together. Every parameter of
+        ``named_parameters()`` is in exactly one group, in ``named_parameters()`` order.
+
+        :return: ``Z`` lists of parameter names.
+        """
+        layer_of_module: dict[str, int] = {"features_extractor": 0, "action_net": self.n_layers - 1}
+        z = -1
+        for index, module in enumerate(self.policy_net):
+            if isinstance(module, nn.Linear):
+                z += 1
+            layer_of_module[f"policy_net.{index}"] = max(z, 0)
+
+        groups: list[list[str]] = [[] for _ in range(self.n_layers)]
+        for name, _ in self.named_parameters():
+            if name == "log_std":
+                groups[-1].append(name)
+                continue
+            prefix = name.rsplit(".", 1)[0]
+            while prefix and prefix not in layer_of_module:
+                prefix = prefix.rsplit(".", 1)[0] if "." in prefix else ""
+            if not prefix:
+                raise RuntimeError(f"Parameter {name!r} belongs to no layer of the partition")
+            groups[layer_of_module[prefix]].append(name)
+        return groups
+
+    def layer_parameters(self) -> list[list[nn.Parameter]]:
+        """
+        :return: The parameters of each layer z = 0..Z-1, in the order of :meth:`layer_groups`.
+        """
+        params = dict(self.named_parameters())
+        return [[params[name] for name in group] for group in self.layer_groups()]
+
+
+class HybridMlpPolicy(FedPolicy):
+    """
+    :class:`FedPolicy` restricted to the hybrid flight/RIS action of ``SAGIN-Hotspot-v0``
+    (paper Sec. V.A): ``Dict({"flight": Box(0, 1, (2,)), "ris": MultiDiscrete([C] * M)})``.
+
+    Raises ``ValueError`` for any other action space, so a mis-configured env fails at
+    construction rather than silently getting a Gaussian policy. Parameters as :class:`FedPolicy`.
+
+    :param observation_space: Observation space.
+    :param action_space: The hybrid Dict action space.
+    :param lr_schedule: Learning rate schedule.
+    :param kwargs: Further keyword arguments of :class:`FedPolicy`.
+    """
+
+    def __init__(
+        self,
+        observation_space: spaces.Space,
+        action_space: spaces.Space,
+        lr_schedule: Schedule,
+        **kwargs: Any,
+    ):
+        try:
+            check_hybrid_action_space(action_space)
+        except ValueError as error:
+            raise ValueError(f"HybridMlpPolicy needs the hybrid action space: {error}") from None
+        super().__init__(observation_space, action_space, lr_schedule, **kwargs)
+
+
+MlpPolicy = FedPolicy
+
+policy_aliases: dict[str, type[BasePolicy]] = {
+    "MlpPolicy": MlpPolicy,
+    "HybridMlpPolicy": HybridMlpPolicy,
+}
+
+__all__ = ["FedPolicy", "HybridMlpPolicy", "MlpPolicy", "policy_aliases"]
