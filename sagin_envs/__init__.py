@@ -12,7 +12,24 @@
 
 from gymnasium.envs.registration import register, registry
 
+from sagin_envs.baselines import (
+    REFERENCE_POLICIES,
+    AlignedHoverPolicy,
+    CSIOraclePolicy,
+    RandomPolicy,
+    evaluate_reference_policies,
+    make_policy,
+    rollout,
+)
 from sagin_envs.config import HotspotProfile, SystemConfig
+from sagin_envs.federation import (
+    Federation,
+    Heterogeneity,
+    NodeStatistics,
+    VirtualPerturbation,
+    VirtualProfileSampler,
+    make_federation,
+)
 from sagin_envs.hotspot import SAGINHotspotEnv
 from sagin_envs.vector import SAGINVectorEnv
 
@@ -28,4 +45,23 @@ if "SAGIN-Hotspot-v0" not in registry:
         max_episode_steps=None,
     )
 
-__all__ = ["HotspotProfile", "SAGINHotspotEnv", "SAGINVectorEnv", "SystemConfig", "__version__"]
+__all__ = [
+    "REFERENCE_POLICIES",
+    "AlignedHoverPolicy",
+    "CSIOraclePolicy",
+    "Federation",
+    "Heterogeneity",
+    "HotspotProfile",
+    "NodeStatistics",
+    "RandomPolicy",
+    "SAGINHotspotEnv",
+    "SAGINVectorEnv",
+    "SystemConfig",
+    "VirtualPerturbation",
+    "VirtualProfileSampler",
+    "__version__",
+    "evaluate_reference_policies",
+    "make_federation",
+    "make_policy",
+    "rollout",
+]

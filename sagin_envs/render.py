@@ -16,12 +16,12 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg", force=False)
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib.backends.backend_agg import FigureCanvasAgg  # noqa: E402
-from matplotlib.figure import Figure  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
 
-from sagin_envs.config import SystemConfig  # noqa: E402
+from sagin_envs.config import SystemConfig
 
 FRAME_SIZE_INCHES = (8.0, 4.6)
 FRAME_DPI = 80
@@ -53,7 +53,7 @@ def render_frame(
     """
     fig = Figure(figsize=FRAME_SIZE_INCHES, dpi=FRAME_DPI)
     canvas = FigureCanvasAgg(fig)
-    grid = fig.add_gridspec(1, 2, width_ratios=(1.6, 1.0), wspace=0.3)
+    grid = fig.add_gridspec(1, 2, width_ratios=(1.6, 1.0), wspace=0.3, bottom=0.2, top=0.9)
     ax_map, ax_bar = fig.add_subplot(grid[0]), fig.add_subplot(grid[1])
     _draw_map(ax_map, config, users, fas, active, uav_path, satellite, user_rates_bps)
     _draw_rates(ax_bar, fas, active, user_rates_bps)
@@ -77,7 +77,9 @@ def _draw_map(ax, config, users, fas, active, uav_path, satellite, rates) -> Non
         idle = (fas == is_fas) & ~active
         ax.scatter(users[idle, 0], users[idle, 1], marker=marker, s=40, facecolors="none", edgecolors="0.6")
         on = (fas == is_fas) & active
-        colour = {"c": "tab:blue"} if rates is None else {"c": rates[on] / 1e3, "cmap": "viridis", "vmin": 0.0}
+        colour = (
+            {"c": "tab:blue"} if rates is None else {"c": rates[on] / 1e3, "cmap": "viridis", "vmin": 0.0}
+        )
         ax.scatter(
             users[on, 0],
             users[on, 1],
@@ -90,20 +92,33 @@ def _draw_map(ax, config, users, fas, active, uav_path, satellite, rates) -> Non
         )
     ax.plot(uav_path[:, 0], uav_path[:, 1], "-", color="tab:red", lw=1.5, alpha=0.8)
     ax.plot(uav_path[-1, 0], uav_path[-1, 1], marker="^", ms=11, color="tab:red", mec="k", label="UAV-RIS")
-    # The satellite is ~550 km up: show the direction of its ground track from the UAV.
+    # The satellite is ~550 km up: show the direction of its ground track from the UAV. The
+    # arrow starts beside the UAV marker and the label sits beyond its head, so neither
+    # hides the UAV.
     direction = satellite[:2] - uav_path[-1, :2]
     norm = np.linalg.norm(direction)
     if norm > 1e-6:
-        arrow = direction / norm * 0.18 * half_x
+        unit = direction / norm
+        tail = uav_path[-1, :2] + unit * 0.05 * half_x
+        head = uav_path[-1, :2] + unit * 0.22 * half_x
         ax.annotate(
+            "",
+            xy=(head[0], head[1]),
+            xytext=(tail[0], tail[1]),
+            arrowprops={"arrowstyle": "->", "color": "tab:orange", "lw": 1.5},
+        )
+        label = head + unit * 0.04 * half_x
+        ax.text(
+            label[0],
+            label[1],
             "LEO",
-            xy=(uav_path[-1, 0] + arrow[0], uav_path[-1, 1] + arrow[1]),
-            xytext=(uav_path[-1, 0], uav_path[-1, 1]),
-            arrowprops={"arrowstyle": "->", "color": "tab:orange"},
             color="tab:orange",
             fontsize=8,
+            ha="left" if unit[0] >= 0 else "right",
+            va="bottom" if unit[1] >= 0 else "top",
         )
-    ax.legend(loc="upper right", fontsize=7, framealpha=0.8)
+    # Below the map, so it never covers users near a corner.
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=3, fontsize=7, frameon=False)
 
 
 def _draw_rates(ax, fas, active, rates) -> None:

@@ -1,0 +1,173 @@
+"""Reference policies (DESIGN 3.7): valid actions, what each one does, and their ordering."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import sagin_envs
+from sagin_envs import (
+    REFERENCE_POLICIES,
+    AlignedHoverPolicy,
+    CSIOraclePolicy,
+    HotspotProfile,
+    RandomPolicy,
+    evaluate_reference_policies,
+    make_federation,
+    make_policy,
+    rollout,
+)
+
+NAMES = ["random", "aligned-hover", "csi-oracle"]
+
+
+def test_registry_names():
+    assert list(REFERENCE_POLICIES) == NAMES
+    assert REFERENCE_POLICIES["csi-oracle"] is CSIOraclePolicy
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_actions_are_valid_for_the_single_and_the_vector_env(name):
+    env = gym.make("SAGIN-Hotspot-v0")
+    policy = make_policy(name, env, seed=0)
+    obs, info = env.reset(seed=0)
+    for _ in range(3):
+        action = policy(obs, info)
+        assert env.action_space.contains(action)
+        obs, _, _, _, info = env.step(action)
+    vec = sagin_envs.SAGINVectorEnv(4)
+    policy = make_policy(name, vec, seed=0)
+    obs, info = vec.reset(seed=0)
+    for _ in range(3):
+        action = policy(obs, info)
+        assert action["flight"].shape == (4, 2) and action["ris"].shape == (4, 120)
+        assert all(
+            vec.single_action_space.contains({"flight": action["flight"][b], "ris": action["ris"][b]})
+            for b in range(4)
+        )
+        obs, _, _, _, info = vec.step(action)
+
+
+def test_random_policy_is_seeded():
+    env = gym.make("SAGIN-Hotspot-v0")
+    obs, info = env.reset(seed=0)
+    first, again = RandomPolicy(env, seed=5)(obs, info), RandomPolicy(env, seed=5)(obs, info)
+    np.testing.assert_array_equal(first["ris"], again["ris"])
+    assert not np.array_equal(first["ris"], RandomPolicy(env, seed=6)(obs, info)["ris"])
+
+
+def test_aligned_hover_flies_to_the_active_centroid_and_hovers():
+    # everyone active and a tight cluster 112 m away: reached within 10 slots of 12 m
+    profile = HotspotProfile(center=(100.0, -50.0), spread=(20.0, 20.0), activation_prob=1.0)
+    env = gym.make("SAGIN-Hotspot-v0", profile=profile)
+    policy = AlignedHoverPolicy(env)
+    obs, info = env.reset(seed=1)
+    centroid = info["user_positions"][:, :2].mean(axis=0)
+    previous = info["uav_position"][:2]
+    for t in range(30):
+        action = policy(obs, info)
+        assert np.all(action["ris"] == 0)
+        obs, _, _, _, info = env.step(action)
+        position = info["uav_position"][:2]
+        assert np.linalg.norm(position - previous) <= 12.0 + 1e-9  # v_max
+        gap = np.linalg.norm(centroid - position)
+        assert gap == pytest.approx(max(np.linalg.norm(centroid) - 12.0 * (t + 1), 0.0), abs=1e-3)
+        previous = position
+
+
+def test_aligned_hover_matches_per_copy_in_the_vector_env():
+    vec = sagin_envs.SAGINVectorEnv(5)
+    single = AlignedHoverPolicy(gym.make("SAGIN-Hotspot-v0"))
+    obs, info = vec.reset(seed=2)
+    obs, *_ = vec.step(AlignedHoverPolicy(vec)(obs, info))
+    batched = AlignedHoverPolicy(vec)(obs, None)
+    for b in range(5):
+        np.testing.assert_allclose(batched["flight"][b], single(obs[b], None)["flight"], atol=1e-6)
+
+
+def test_oracle_co_phases_the_ones_los():
+    env = gym.make("SAGIN-Hotspot-v0")
+    policy = CSIOraclePolicy(env)
+    obs, info = env.reset(seed=0)
+    for _ in range(5):
+        action = policy(obs, info)
+        lr = env.unwrapped.oracle_lr_channel()
+        c = lr * np.exp(2j * np.pi * action["ris"] / 50)
+        # quantised co-phasing keeps >= 99.5% of the coherent sum |c_m| (C = 50 levels)
+        assert np.abs(c.sum()) >= 0.995 * np.abs(lr).sum()
+        assert np.abs(c.sum()) > np.abs(lr.sum())  # beats equal phases
+        obs, _, _, _, info = env.step(action)
+
+
+def test_oracle_lookahead_defaults_and_validation():
+    assert CSIOraclePolicy(gym.make("SAGIN-Hotspot-v0")).lookahead
+    assert not CSIOraclePolicy(gym.make("SAGIN-Hotspot-v0", los="upa")).lookahead
+    env = gym.make("SAGIN-Hotspot-v0")
+    assert CSIOraclePolicy(env).candidates.shape == (33, 2)  # hover + 16 headings x 2 speeds
+    for kwargs, name in (
+        ({"headings": 0}, "headings"),
+        ({"speeds": (0.0, 1.0)}, "speeds"),
+        ({"refinements": -1}, "refinements"),
+        ({"grid": 1}, "grid"),
+    ):
+        with pytest.raises(ValueError, match=name):
+            CSIOraclePolicy(env, **kwargs)
+
+
+def test_policies_reject_other_envs():
+    with pytest.raises(ValueError, match="SAGIN-Hotspot-v0"):
+        AlignedHoverPolicy(gym.make("CartPole-v1"))
+
+
+def test_make_policy_lists_the_valid_names():
+    with pytest.raises(ValueError, match=r"\['random', 'aligned-hover', 'csi-oracle'\]"):
+        make_policy("greedy", gym.make("SAGIN-Hotspot-v0"))
+
+
+def test_rollout_reports_per_slot_rates():
+    env = gym.make("SAGIN-Hotspot-v0", horizon=6)
+    out = rollout(env, AlignedHoverPolicy(env), seed=0)
+    assert out["rate_kbps"].shape == (6,) and out["steps"] == 6
+    assert out["total_reward"] == pytest.approx(out["rate_kbps"].sum())
+    assert out["mean_rate_kbps"] == pytest.approx(out["rate_kbps"].mean())
+    again = rollout(env, AlignedHoverPolicy(env), seed=0)
+    np.testing.assert_array_equal(out["rate_kbps"], again["rate_kbps"])
+    vec = sagin_envs.SAGINVectorEnv(3, horizon=6)
+    out = rollout(vec, CSIOraclePolicy(vec), seed=0)
+    assert out["rate_kbps"].shape == (6, 3) and out["mean_rate_kbps"].shape == (3,)
+    assert out["total_reward"] == pytest.approx(out["rate_kbps"].sum(axis=0))
+
+
+@pytest.mark.parametrize("link_budget", ["paper", "physical"])
+def test_oracle_beats_aligned_hover_beats_random(link_budget):
+    """Paired evaluation, 8 episodes per node of the default federation (seed 0).
+
+    Measured (paper): random 6.66, aligned-hover 927, csi-oracle 990 kbps; oracle / aligned
+    per node 1.058-1.088 and aligned / random about 140 at both link budgets.
+    """
+    federation = make_federation(5, seed=0, link_budget=link_budget)
+    rates = evaluate_reference_policies(federation, episodes=8, seed=0)
+    assert set(rates) == set(NAMES) and all(v.shape == (5,) for v in rates.values())
+    assert np.all(rates["csi-oracle"] >= 1.03 * rates["aligned-hover"])
+    assert np.all(rates["aligned-hover"] >= 50.0 * rates["random"])
+    scale = 1.0 if link_budget == "paper" else 1e-6  # the physical preset is 60 dB below
+    assert 700.0 * scale < rates["aligned-hover"].mean() < 1200.0 * scale
+
+
+def test_oracle_co_phasing_matters_with_the_upa_los():
+    rates = evaluate_reference_policies(make_federation(1, seed=0, los="upa"), episodes=3, seed=0)
+    # equal phases are far from optimal under planar-array LoS; the phase gradient is not
+    assert rates["csi-oracle"][0] > 10.0 * rates["aligned-hover"][0]
+
+
+def test_evaluate_validation():
+    fed = make_federation(1, seed=0, horizon=2)
+    per_episode = evaluate_reference_policies(fed, episodes=2, seed=0, policies=["random"], per_episode=True)
+    assert list(per_episode) == ["random"] and per_episode["random"].shape == (1, 2)
+    with pytest.raises(ValueError, match="episodes"):
+        evaluate_reference_policies(fed, episodes=0)
+    with pytest.raises(ValueError, match="seed"):
+        evaluate_reference_policies(fed, seed=-2)
+    with pytest.raises(ValueError, match="policies"):
+        evaluate_reference_policies(fed, policies=["bogus"])
