@@ -31,7 +31,9 @@ def hybrid_action_space(config: SystemConfig, seed: int | None = None) -> spaces
     )
 
 
-def validate_action(action: Any, config: SystemConfig, num_copies: int | None) -> tuple[np.ndarray, np.ndarray]:
+def validate_action(
+    action: Any, config: SystemConfig, num_copies: int | None
+) -> tuple[np.ndarray, np.ndarray]:
     """Check an action (or a batch of them) and return it as arrays.
 
     :param action: a mapping with keys ``"flight"`` and ``"ris"``
@@ -56,7 +58,9 @@ def validate_action(action: Any, config: SystemConfig, num_copies: int | None) -
     if not np.all(np.isfinite(flight)):
         raise ValueError(f"action['flight'] must be finite, got {flight}")
     if np.any(flight < -FLIGHT_TOLERANCE) or np.any(flight > 1.0 + FLIGHT_TOLERANCE):
-        raise ValueError(f"action['flight'] values must lie in [0, 1], got min {flight.min()} max {flight.max()}")
+        raise ValueError(
+            f"action['flight'] values must lie in [0, 1], got min {flight.min()} max {flight.max()}"
+        )
     try:
         ris = np.asarray(action["ris"])
     except ValueError:  # ragged nested sequences
@@ -66,7 +70,11 @@ def validate_action(action: Any, config: SystemConfig, num_copies: int | None) -
     if ris.shape != shape:
         raise ValueError(f"action['ris'] must have shape {shape}, got {ris.shape}")
     if not np.issubdtype(ris.dtype, np.integer):
-        if not np.issubdtype(ris.dtype, np.floating) or not np.all(np.isfinite(ris)) or np.any(ris != np.round(ris)):
+        if (
+            not np.issubdtype(ris.dtype, np.floating)
+            or not np.all(np.isfinite(ris))
+            or np.any(ris != np.round(ris))
+        ):
             raise ValueError(f"action['ris'] must hold integer phase indices, got dtype {ris.dtype}")
     # range check before the cast to int64, which would wrap huge values around
     if np.any(ris < 0) or np.any(ris >= config.phase_levels):

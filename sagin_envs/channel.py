@@ -115,7 +115,7 @@ class OnesLoS:
 
 def ris_grid(n_elements: int) -> tuple[int, int]:
     """The most nearly square (rows, cols) factorisation of M (12 x 10 for M = 120)."""
-    cols = int(math.isqrt(n_elements))
+    cols = math.isqrt(n_elements)
     while n_elements % cols:
         cols -= 1
     return n_elements // cols, cols

@@ -43,7 +43,9 @@ def build_config(
     elif fas_ratio is not None or activation_prob is not None:
         raise ValueError("fas_ratio and activation_prob are part of profile: pass one or the other, not both")
     elif not isinstance(profile, HotspotProfile) and not callable(profile):
-        raise ValueError(f"profile must be a HotspotProfile or a callable rng -> HotspotProfile, got {profile!r}")
+        raise ValueError(
+            f"profile must be a HotspotProfile or a callable rng -> HotspotProfile, got {profile!r}"
+        )
     return system, profile
 
 
@@ -149,16 +151,22 @@ class SAGINHotspotEnv(gym.Env):
 
     def __init__(self, render_mode: str | None = None, **kwargs: Any) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
+            raise ValueError(
+                f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}"
+            )
         self.config, self.profile = build_config(**kwargs)
         self.render_mode = render_mode
         self.simulator = HotspotSimulator(self.config, 1)
         self.action_space = hybrid_action_space(self.config)
-        self.observation_space = spaces.Box(-1.0, 1.0, shape=(observation_size(self.config),), dtype=np.float32)
+        self.observation_space = spaces.Box(
+            -1.0, 1.0, shape=(observation_size(self.config),), dtype=np.float32
+        )
         self._last: SlotResult | None = None
         self._path: list[np.ndarray] = []
 
-    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict]:
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict]:
         super().reset(seed=seed)
         self.simulator.reset(self.np_random, [self.profile])
         self._last = None
@@ -178,7 +186,9 @@ class SAGINHotspotEnv(gym.Env):
 
     def render(self) -> np.ndarray | None:
         if self.render_mode is None:
-            gym.logger.warn("render() called without a render_mode; make the env with render_mode='rgb_array'")
+            gym.logger.warn(
+                "render() called without a render_mode; make the env with render_mode='rgb_array'"
+            )
             return None
         return render_copy(self.simulator, self._last, self._path)
 

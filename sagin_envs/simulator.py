@@ -69,7 +69,9 @@ class HotspotSimulator:
         :param profiles: B profiles, or samplers drawing a concrete profile per episode
         """
         if len(profiles) != self.num_copies:
-            raise ValueError(f"profiles must have one entry per copy ({self.num_copies}), got {len(profiles)}")
+            raise ValueError(
+                f"profiles must have one entry per copy ({self.num_copies}), got {len(profiles)}"
+            )
         self.profiles = [p if isinstance(p, HotspotProfile) else p(rng) for p in profiles]
         self.users, self.fas = sample_users(rng, self.profiles, self.config)
         self.activation_prob = np.array([p.activation_prob for p in self.profiles])

@@ -44,7 +44,9 @@ class SAGINVectorEnv(VectorEnv):
         if isinstance(num_envs, bool) or not isinstance(num_envs, int | np.integer) or num_envs < 1:
             raise ValueError(f"num_envs must be a positive integer (>= 1), got {num_envs!r}")
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
+            raise ValueError(
+                f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}"
+            )
         self.num_envs = int(num_envs)
         self.config, profile = build_config(**kwargs)
         if profiles is None:
@@ -81,7 +83,10 @@ class SAGINVectorEnv(VectorEnv):
         self._last = None
         self._path = [self.simulator.uav[0].copy()]
         state = self.simulator.state_info()
-        info = {key: state[key] for key in ("user_positions", "fas", "active", "uav_position", "satellite_position")}
+        info = {
+            key: state[key]
+            for key in ("user_positions", "fas", "active", "uav_position", "satellite_position")
+        }
         return self.simulator.observation(), _with_masks(info, self.num_envs)
 
     def step(self, actions: dict[str, Any]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict]:
