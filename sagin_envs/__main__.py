@@ -16,10 +16,8 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import os
 import re
 import sys
-import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -31,6 +29,7 @@ import sagin_envs  # noqa: F401  (registers SAGIN-Hotspot-v0)
 from sagin_envs.baselines import REFERENCE_POLICIES, evaluate_reference_policies, make_policy, rollout
 from sagin_envs.config import HANDOVERS, LINK_BUDGETS, LOS_MODELS, SAMPLERS, SystemConfig
 from sagin_envs.federation import make_federation
+from sagin_envs.files import atomic_path
 
 ENV_ID = "SAGIN-Hotspot-v0"
 POLICY_NAMES = tuple(REFERENCE_POLICIES)
@@ -75,15 +74,8 @@ def _env_kwargs(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def _atomic_savefig(fig: Any, path: Path) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(suffix=path.suffix, dir=path.parent)
-    os.close(fd)
-    try:
+    with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=100, format=path.suffix.lstrip(".") or "png")
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def _rate_figure(rates: dict[str, np.ndarray], title: str, path: Path) -> None:

@@ -9,7 +9,6 @@ and the slot's mean rate. Beside it, a bar of each active user's rate.
 from __future__ import annotations
 
 import os
-import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -22,6 +21,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from sagin_envs.config import SystemConfig
+from sagin_envs.files import atomic_path
 
 FRAME_SIZE_INCHES = (8.0, 4.6)
 FRAME_DPI = 80
@@ -148,17 +148,15 @@ def save_gif(frames: Sequence[np.ndarray], path: str | os.PathLike, fps: float =
         raise ValueError("frames must hold at least one image, got none")
     if fps <= 0:
         raise ValueError(f"fps must be > 0, got {fps}")
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     images = [Image.fromarray(np.asarray(frame, dtype=np.uint8)) for frame in frames]
-    fd, tmp = tempfile.mkstemp(suffix=".gif", dir=path.parent)
-    os.close(fd)
-    try:
+    with atomic_path(path) as tmp:
         images[0].save(
-            tmp, save_all=True, append_images=images[1:], duration=int(1000 / fps), loop=0, optimize=True
+            tmp,
+            format="GIF",
+            save_all=True,
+            append_images=images[1:],
+            duration=int(1000 / fps),
+            loop=0,
+            optimize=True,
         )
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+    return Path(path)
