@@ -32,6 +32,7 @@ from sagin_envs.federation import (
 )
 from sagin_envs.hotspot import SAGINHotspotEnv
 from sagin_envs.vector import SAGINVectorEnv
+from sagin_envs.wrappers import DiscretizeHybridAction, FlattenHybridAction
 
 __version__ = "0.1.0"
 
@@ -49,7 +50,9 @@ __all__ = [
     "REFERENCE_POLICIES",
     "AlignedHoverPolicy",
     "CSIOraclePolicy",
+    "DiscretizeHybridAction",
     "Federation",
+    "FlattenHybridAction",
     "Heterogeneity",
     "HotspotProfile",
     "NodeStatistics",
