@@ -19,7 +19,7 @@ $(STAMP): pyproject.toml constraints.txt
 	touch $(STAMP)
 
 demo: setup
-	$(PY) -m sagin_envs demo --out out
+	$(PY) -m sb3_fed.demo --out out
 
 test: setup
 	$(THREADS) $(PY) -m pytest -m "not slow" -n 2

@@ -1,0 +1,189 @@
+"""The main job on its defaults (``make demo``): train FedPG-AP briefly, then show what it learned.
+
+1. Train FedPG-AP (paper network and batch sizes) on the default 5-hotspot federation for a
+   short budget of traces.
+2. Validate every node's personalised policy on its own hotspot (fresh environments, paper
+   Sec. V.D) beside the random and aligned-hover reference policies.
+3. Write ``OUT/demo_training.png`` (total reward per epoch, rate over time), an episode of
+   node 0 as ``OUT/demo_episode.gif`` and ``OUT/demo_summary.json`` (optionally the model
+   as ``OUT/fedpg_ap.zip``), and print the rates.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from sagin_envs.baselines import AlignedHoverPolicy, RandomPolicy
+from sagin_envs.federation import make_federation
+from sagin_envs.files import atomic_path
+from sagin_envs.render import save_gif
+from sb3_fed.callbacks import EpochData, FedCallback
+from sb3_fed.evaluation import ValidationResult, model_policy, validate_federation
+from sb3_fed.fedpg import FedPG
+
+
+class EpochRecorder(FedCallback):
+    """Keeps (traces, total reward) of every epoch for the training plot."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.traces: list[int] = []
+        self.total_reward: list[float] = []
+
+    def _on_epoch_end(self, data: EpochData) -> None:
+        self.traces.append(data.num_traces)
+        self.total_reward.append(float(data.metrics.get("rollout/total_reward", np.nan)))
+
+
+def _figure(recorder: EpochRecorder, results: dict[str, ValidationResult], path: Path) -> None:
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(10, 3.8))
+    FigureCanvasAgg(fig)
+    ax_train, ax_rate = fig.subplots(1, 2)
+    ax_train.plot(recorder.traces, recorder.total_reward, marker=".", color="tab:red")
+    ax_train.set_xlabel("traces (local + master)")
+    ax_train.set_ylabel("total reward (sum over T of kbps)")
+    ax_train.set_title("FedPG-AP training, mean over the 5 nodes", fontsize=10)
+    ax_train.grid(alpha=0.3)
+    for name, result in results.items():
+        curve = result.rate_over_time
+        ax_rate.plot(
+            np.arange(1, curve.size + 1), curve, marker=".", label=f"{name} ({result.mean_rate:.4g} kbps)"
+        )
+    ax_rate.set_yscale("log")
+    ax_rate.set_xlabel("slot t")
+    ax_rate.set_ylabel("mean rate of active users (kbps)")
+    ax_rate.set_title("validation on fresh environments, all nodes", fontsize=10)
+    ax_rate.grid(alpha=0.3)
+    ax_rate.legend(fontsize=8)
+    fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=100, format="png")
+
+
+def _episode_frames(model: FedPG, federation: Any, node: int, seed: int) -> list[np.ndarray]:
+    env = federation.make_env(node, render_mode="rgb_array")
+    obs, _ = env.reset(seed=seed)
+    frames = [env.render()]
+    truncated = terminated = False
+    while not (terminated or truncated):
+        action, _ = model.predict(obs, deterministic=True, node=node)
+        obs, _, terminated, truncated, _ = env.step(action)
+        frames.append(env.render())
+    env.close()
+    return frames
+
+
+def run_demo(
+    out_dir: str | Path = "out",
+    traces: int = 1500,
+    seed: int = 0,
+    n_hotspots: int = 5,
+    eval_runs: int = 20,
+    net_arch: Sequence[int] = (1024, 512, 256),
+    verbose: bool = True,
+    env_kwargs: dict[str, Any] | None = None,
+    save_model: bool = False,
+) -> dict[str, Any]:
+    """Train FedPG-AP briefly and write a figure, a GIF, the model and a summary.
+
+    :param out_dir: folder for the outputs
+    :param traces: training budget in traces (the paper's full run is 30,000)
+    :param seed: seed of the federation, the training and the validation
+    :param n_hotspots: nodes of the federation
+    :param eval_runs: fresh environments per node for validation (paper: 100)
+    :param net_arch: hidden layers of the policy (paper: 1024-512-256)
+    :param verbose: print progress and the results
+    :param env_kwargs: env arguments for every hotspot (e.g. smaller ``n_elements``)
+    :param save_model: also write the model as ``fedpg_ap.zip`` (about 75 MB at the paper's network)
+    :return: the summary written to ``demo_summary.json``
+    """
+    if isinstance(traces, bool) or not isinstance(traces, int) or traces < 1:
+        raise ValueError(f"traces must be a positive integer, got {traces!r}")
+    out = Path(out_dir)
+    start = time.perf_counter()
+    federation = make_federation(n_hotspots=n_hotspots, seed=seed, **(env_kwargs or {}))
+    model = FedPG(
+        "HybridMlpPolicy",
+        federation,
+        personalization="adaptive",
+        policy_kwargs={"net_arch": list(net_arch)},
+        seed=seed,
+    )
+    recorder = EpochRecorder()
+    if verbose:
+        print(f"training FedPG-AP on {n_hotspots} hotspots for {traces} traces (paper: 30,000) ...")
+    model.learn(total_traces=traces, callback=recorder)
+    train_s = time.perf_counter() - start
+
+    results = {
+        "FedPG-AP": validate_federation(
+            lambda n: model_policy(model, node=n), federation, eval_runs, seed + 1
+        )["all"],
+        "aligned-hover": validate_federation(lambda n: AlignedHoverPolicy, federation, eval_runs, seed + 1)[
+            "all"
+        ],
+        "random": validate_federation(lambda n: RandomPolicy, federation, eval_runs, seed + 1)["all"],
+    }
+    _figure(recorder, results, out / "demo_training.png")
+    frames = _episode_frames(model, federation, node=0, seed=seed + 1)
+    save_gif(frames, out / "demo_episode.gif")
+    if save_model:
+        with atomic_path(out / "fedpg_ap.zip") as tmp:
+            model.save(tmp)  # SB3 keeps an existing suffix, so this writes the temp file itself
+
+    summary = {
+        "traces": int(model.num_traces),
+        "timesteps": int(model.num_timesteps),
+        "train_seconds": train_s,
+        "first_epoch_total_reward": recorder.total_reward[0] if recorder.total_reward else None,
+        "last_epoch_total_reward": recorder.total_reward[-1] if recorder.total_reward else None,
+        "validation": {name: result.summary() for name, result in results.items()},
+        "files": ["demo_training.png", "demo_episode.gif", "demo_summary.json"]
+        + (["fedpg_ap.zip"] if save_model else []),
+    }
+    with atomic_path(out / "demo_summary.json") as tmp:
+        tmp.write_text(json.dumps(summary, indent=2))
+    if verbose:
+        print(
+            f"trained {model.num_traces} traces in {train_s:.0f} s; mean rate of active users on fresh hotspots:"
+        )
+        for name, result in results.items():
+            print(
+                f"  {name:>14}: {result.mean_rate:10.4g} kbps  (CV {result.cv:.3f}, SD {result.sd:.3g} kbps/slot)"
+            )
+        print("wrote " + ", ".join(str(out / name) for name in summary["files"]))
+    return summary
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m sb3_fed.demo [--out DIR] [--traces N] [--seed S]``."""
+    import argparse
+
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--out", default="out", help="output folder (default: out)")
+    parser.add_argument("--traces", type=int, default=1500, help="training budget in traces (default: 1500)")
+    parser.add_argument("--seed", type=int, default=0, help="seed (default: 0)")
+    parser.add_argument("--eval-runs", type=int, default=20, help="fresh environments per node (default: 20)")
+    parser.add_argument("--save-model", action="store_true", help="also save the model (about 75 MB)")
+    args = parser.parse_args(argv)
+    run_demo(
+        args.out, traces=args.traces, seed=args.seed, eval_runs=args.eval_runs, save_model=args.save_model
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    gym.logger.min_level = 40
+    raise SystemExit(main())
