@@ -216,7 +216,8 @@ class ChannelModel:
         else:
             nlos = self._reference_nlos(rng, weights, (n_copies, n_users))
         channel = scale[..., None] * (los[..., None] + nlos)
-        return np.abs(channel) ** 2
+        # |x|^2 as re^2 + im^2: np.abs goes through hypot, several times slower on the hot path
+        return channel.real**2 + channel.imag**2
 
     def _reference_nlos(self, rng: np.random.Generator, weights: np.ndarray, shape: tuple) -> np.ndarray:
         """sum_m c_m G[m, h] with G drawn literally: vec(G) ~ CN(0, I_M kron R), O(M H)."""

@@ -62,6 +62,8 @@ class HotspotSimulator:
         self._satellite_x_scale = max(abs(float(passes[0, 0])), config.area[0])
         self.t = 0
         self.profiles: list[HotspotProfile] = []
+        # e^{j phi} for every phase index (C5), looked up instead of recomputed per element
+        self._phase_factors = np.exp(1j * phases(np.arange(config.phase_levels), config.phase_levels))
 
     def reset(self, rng: np.random.Generator, profiles: Sequence[HotspotProfile | ProfileSampler]) -> None:
         """Start an episode: draw users, FAS flags and the first slot.
@@ -98,7 +100,7 @@ class HotspotSimulator:
         :param ris: (B, M) phase indices
         """
         self.uav = fly(self.uav, flight, self.config)
-        weights = self.lr_channel() * np.exp(1j * phases(ris, self.config.phase_levels))
+        weights = self.lr_channel() * self._phase_factors[ris]
         port_gains = self.channel.port_gains(rng, weights, self.uav, self.users)
         gains, ports = self.channel.best_port(port_gains, self.fas)
         rates = np.where(self.active, self.channel.rate(gains), 0.0)
