@@ -27,13 +27,19 @@ import numpy as np
 
 import sagin_envs  # noqa: F401  (registers SAGIN-Hotspot-v0)
 from sagin_envs.baselines import REFERENCE_POLICIES, evaluate_reference_policies, make_policy, rollout
-from sagin_envs.config import HANDOVERS, LINK_BUDGETS, LOS_MODELS, SAMPLERS, SystemConfig
+from sagin_envs.config import HANDOVERS, LINK_BUDGETS, LOS_MODELS, SAMPLERS, SATELLITE_STARTS, SystemConfig
 from sagin_envs.federation import make_federation
 from sagin_envs.files import atomic_path
 
 ENV_ID = "SAGIN-Hotspot-v0"
 POLICY_NAMES = tuple(REFERENCE_POLICIES)
-_CHOICES = {"link_budget": LINK_BUDGETS, "los": LOS_MODELS, "handover": HANDOVERS, "sampler": SAMPLERS}
+_CHOICES = {
+    "link_budget": LINK_BUDGETS,
+    "los": LOS_MODELS,
+    "handover": HANDOVERS,
+    "sampler": SAMPLERS,
+    "satellite_start": SATELLITE_STARTS,
+}
 _PROFILE_OPTIONS = {
     "fas_ratio": "probability that a user carries a fluid antenna (default 0.5)",
     "activation_prob": "probability that a user is active in a slot (default 0.8)",

@@ -22,6 +22,7 @@ LINK_BUDGETS = ("physical", "paper")
 LOS_MODELS = ("ones", "upa")
 HANDOVERS = ("paper", "elevation")
 SAMPLERS = ("fast", "reference")
+SATELLITE_STARTS = ("pass_start", "random")
 
 
 def _check_positive_int(name: str, value: Any) -> int:
@@ -133,6 +134,10 @@ class SystemConfig:
     :param los: line-of-sight model, ``"ones"`` (paper) or ``"upa"`` (planar-array steering)
     :param handover: satellite handover rule, ``"paper"`` (t mod Delta t) or ``"elevation"``
     :param sampler: channel sampler, ``"fast"`` (exact O(M + H^2)) or ``"reference"`` (literal O(M H))
+    :param satellite_start: where an episode starts in the serving pass: ``"pass_start"`` (the
+        satellite clock starts at t = 0, as the paper's formula) or ``"random"`` (a uniform
+        offset within the pass, drawn at reset; with ``handover="elevation"`` episodes then
+        see every part of a pass, not only its first T slots)
     """
 
     n_users: int = 10
@@ -160,6 +165,7 @@ class SystemConfig:
     los: str = "ones"
     handover: str = "paper"
     sampler: str = "fast"
+    satellite_start: str = "pass_start"
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
@@ -199,6 +205,7 @@ class SystemConfig:
         _check_choice("los", self.los, LOS_MODELS)
         _check_choice("handover", self.handover, HANDOVERS)
         _check_choice("sampler", self.sampler, SAMPLERS)
+        _check_choice("satellite_start", self.satellite_start, SATELLITE_STARTS)
 
     # Derived quantities of the link budget (paper Sec. II.D and Table I).
     @property

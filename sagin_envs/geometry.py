@@ -76,6 +76,9 @@ def fly(position: np.ndarray, flight: np.ndarray, config: SystemConfig) -> np.nd
 class Handover(Protocol):
     """Which satellite serves the hotspot at time t, as its orbit angle."""
 
+    #: seconds one satellite serves before the next enters
+    duration: float
+
     def orbit_angle(self, time_s: np.ndarray) -> np.ndarray: ...
 
 
@@ -104,7 +107,7 @@ class ElevationHandover:
 
     The serving pass starts where the elevation rises above ``min_elevation_deg`` (west)
     and ends where it drops below it (east); the next satellite of the constellation then
-    enters at the same angle. At paper settings (550 km, 25 deg) a pass lasts about 270 s.
+    enters at the same angle. At paper settings (550 km, 25 deg) a pass lasts about 274 s.
     """
 
     def __init__(self, config: SystemConfig) -> None:

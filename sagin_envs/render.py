@@ -12,13 +12,11 @@ import os
 from collections.abc import Sequence
 from pathlib import Path
 
-import matplotlib
-
-matplotlib.use("Agg", force=False)
-import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.colors import Normalize
 from matplotlib.figure import Figure
+from matplotlib.patches import Rectangle
 
 from sagin_envs.config import SystemConfig
 from sagin_envs.files import atomic_path
@@ -60,9 +58,9 @@ def render_frame(
     rate = "-" if mean_rate_bps is None else f"{mean_rate_bps / 1e3:,.1f} kbps"
     fig.suptitle(f"slot {t}/{config.horizon}   mean rate of active users: {rate}", fontsize=11)
     canvas.draw()
-    image = np.asarray(canvas.buffer_rgba())[..., :3].copy()
-    plt.close(fig)
-    return image
+    # A bare Figure on an Agg canvas: no pyplot, so no global backend switch (Jupyter's inline
+    # backend keeps working) and nothing to close.
+    return np.asarray(canvas.buffer_rgba())[..., :3].copy()
 
 
 def _draw_map(ax, config, users, fas, active, uav_path, satellite, rates) -> None:
@@ -70,15 +68,20 @@ def _draw_map(ax, config, users, fas, active, uav_path, satellite, rates) -> Non
     ax.set_xlim(-half_x * 1.05, half_x * 1.05)
     ax.set_ylim(-half_y * 1.05, half_y * 1.05)
     ax.set_aspect("equal")
-    ax.add_patch(plt.Rectangle((-half_x, -half_y), 2 * half_x, 2 * half_y, fill=False, lw=1, color="0.6"))
+    ax.add_patch(Rectangle((-half_x, -half_y), 2 * half_x, 2 * half_y, fill=False, lw=1, color="0.6"))
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
+    # one colour scale for both kinds of user, so their rates compare at a glance
+    top = float(rates[active].max()) / 1e3 if rates is not None and active.any() else 1.0
+    scale = Normalize(vmin=0.0, vmax=max(top, 1e-12))
     for is_fas, marker in ((False, "o"), (True, "D")):
         idle = (fas == is_fas) & ~active
         ax.scatter(users[idle, 0], users[idle, 1], marker=marker, s=40, facecolors="none", edgecolors="0.6")
         on = (fas == is_fas) & active
+        if not on.any():
+            continue
         colour = (
-            {"c": "tab:blue"} if rates is None else {"c": rates[on] / 1e3, "cmap": "viridis", "vmin": 0.0}
+            {"c": "tab:blue"} if rates is None else {"c": rates[on] / 1e3, "cmap": "viridis", "norm": scale}
         )
         ax.scatter(
             users[on, 0],

@@ -61,6 +61,7 @@ class HotspotSimulator:
         passes = satellite_position(self.handover.orbit_angle(np.array([0.0])), config)
         self._satellite_x_scale = max(abs(float(passes[0, 0])), config.area[0])
         self.t = 0
+        self.clock_offset = 0.0
         self.profiles: list[HotspotProfile] = []
         # e^{j phi} for every phase index (C5), looked up instead of recomputed per element
         self._phase_factors = np.exp(1j * phases(np.arange(config.phase_levels), config.phase_levels))
@@ -80,11 +81,14 @@ class HotspotSimulator:
         start = [*self.config.uav_start, self.config.uav_altitude]
         self.uav = np.tile(np.asarray(start, dtype=np.float64), (self.num_copies, 1))
         self.t = 0
+        self.clock_offset = (
+            rng.uniform(0.0, self.handover.duration) if self.config.satellite_start == "random" else 0.0
+        )
         self._begin_slot(rng)
 
     def _begin_slot(self, rng: np.random.Generator) -> None:
         """Draw what is known at the start of slot t: p^L[t], nu[t] and the LR fading."""
-        angle = self.handover.orbit_angle(np.array([self.t * self.config.slot_duration]))
+        angle = self.handover.orbit_angle(np.array([self.clock_offset + self.t * self.config.slot_duration]))
         self.satellite = np.broadcast_to(satellite_position(angle, self.config), (self.num_copies, 3))
         self.active = sample_activation(rng, self.activation_prob, self.config.n_users)
         self.lr_fading = complex_normal(rng, (self.num_copies, self.config.n_elements))

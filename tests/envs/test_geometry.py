@@ -138,3 +138,28 @@ def test_observation_scale_covers_the_pass(handover: str) -> None:
     x = satellite_position(rule.orbit_angle(t), config)[:, 0]
     assert np.max(np.abs(x)) <= sim._satellite_x_scale * (1 + 1e-9)
     assert np.max(np.abs(x)) == pytest.approx(sim._satellite_x_scale, rel=1e-3)
+
+
+def test_random_satellite_start_covers_the_whole_elevation_pass():
+    """satellite_start='random' spreads episode starts over the pass; the default starts every episode at t = 0."""
+    import gymnasium as gym
+
+    import sagin_envs  # noqa: F401
+
+    def first_x(**kwargs):
+        env = gym.make("SAGIN-Hotspot-v0", handover="elevation", n_elements=4, horizon=2, **kwargs)
+        return np.array([env.reset(seed=s)[1]["satellite_position"][0] for s in range(40)])
+
+    fixed, spread = first_x(), first_x(satellite_start="random")
+    assert np.ptp(fixed) == 0.0
+    # a pass spans about +-1,000 km of ground track; random starts cover most of it
+    assert spread.min() < -500e3 and spread.max() > 500e3
+
+
+def test_unknown_satellite_start_is_refused():
+    import pytest
+
+    from sagin_envs.config import SystemConfig
+
+    with pytest.raises(ValueError, match="satellite_start"):
+        SystemConfig(satellite_start="middle")

@@ -74,3 +74,28 @@ def test_save_gif_validation(tmp_path, frames):
     with pytest.raises(ValueError, match="fps"):
         save_gif(frames[:1], tmp_path / "slow.gif", fps=0)
     assert not list(tmp_path.iterdir())
+
+
+@pytest.mark.parametrize("kwargs", [{"fas_ratio": 0.0}, {"fas_ratio": 1.0}, {"activation_prob": 0.0}])
+def test_frames_render_when_a_kind_of_user_is_missing(kwargs):
+    """Regression: a slot without any active FAS (or single-antenna) user used to crash the colour scale."""
+    env = gym.make("SAGIN-Hotspot-v0", render_mode="rgb_array", n_elements=8, horizon=4, **kwargs)
+    env.reset(seed=1)
+    frames = [env.render()]
+    for _ in range(4):
+        env.step(env.action_space.sample())
+        frames.append(env.render())
+    assert all(frame.dtype == np.uint8 and frame.shape == frames[0].shape for frame in frames)
+
+
+def test_importing_render_does_not_switch_the_matplotlib_backend():
+    import subprocess
+    import sys
+
+    code = (
+        "import matplotlib; matplotlib.use('svg'); import sagin_envs.render; "
+        "import gymnasium as gym; env = gym.make('SAGIN-Hotspot-v0', render_mode='rgb_array'); "
+        "env.reset(seed=0); env.render(); print(matplotlib.get_backend())"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "svg"
