@@ -1,0 +1,614 @@
+"""The ``sagin-fed`` command: train, run the paper's experiments, plot its figures, evaluate, render.
+
+Subcommands (``sagin-fed COMMAND --help`` for the options of each):
+
+- ``list``: the experiments, budgets and figures.
+- ``train``: one run from flags or a JSON/YAML config, into ``OUT/train/RUN_ID``.
+- ``run EXPERIMENT|all``: an experiment of the paper (:data:`~sb3_fed.experiments.grid.EXPERIMENTS`)
+  at a budget, in parallel processes; finished runs are skipped, unfinished ones resumed.
+- ``plot FIGURE|all``: a paper figure (:data:`~sb3_fed.experiments.figures.FIGURES`) from stored results.
+- ``evaluate MODEL``: validation of paper Sec. V.D of a saved model (each node's policy in fresh
+  environments of its own hotspot), with the reference policies as bounds.
+- ``render MODEL --gif out.gif``: one episode of a node's policy as an animated GIF.
+- ``demo``: train FedPG-AP briefly and show what it learned (:func:`sb3_fed.demo.run_demo`).
+
+Exit status: 0 on success, 1 if runs failed (the others are done; rerun to resume), 2 on bad input.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+PROG = "sagin-fed"
+
+
+class CliError(Exception):
+    """Bad input found after parsing (reported as ``sagin-fed COMMAND: error: ...``, status 2)."""
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
+    return value
+
+
+def _non_negative_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}")
+    return value
+
+
+def _env_pair(text: str) -> tuple[str, Any]:
+    key, sep, value = text.partition("=")
+    if not sep or not key:
+        raise argparse.ArgumentTypeError(f"expected KEY=VALUE (e.g. n_users=5), got {text!r}")
+    try:
+        parsed = json.loads(value)
+    except json.JSONDecodeError:
+        parsed = value  # a bare string such as link_budget=physical
+    return key.replace("-", "_"), parsed
+
+
+def _names(values: Sequence[str]) -> str:
+    return ", ".join(values)
+
+
+# --- list ----------------------------------------------------------------------------------
+
+
+def _cmd_list(args: argparse.Namespace) -> int:
+    from sb3_fed.experiments.figures import FIGURES
+    from sb3_fed.experiments.grid import BUDGETS, EXPERIMENTS, METHODS
+
+    print("experiments (sagin-fed run NAME):")
+    for name, experiment in EXPERIMENTS.items():
+        print(f"  {name:<20} {', '.join(experiment.figures):<24} {experiment.title}")
+    print("budgets (--budget NAME):")
+    for name, budget in BUDGETS.items():
+        print(f"  {name:<8} {budget.description}")
+    print("figures (sagin-fed plot NAME):")
+    for name, entry in FIGURES.items():
+        print(f"  {name:<15} {entry.paper} [{entry.experiment}]")
+    print("methods (sagin-fed train --method NAME):")
+    for name, (label, _) in METHODS.items():
+        print(f"  {name:<10} {label}")
+    return 0
+
+
+# --- train ---------------------------------------------------------------------------------
+
+
+def _read_config(path: str) -> dict[str, Any]:
+    file = Path(path)
+    if not file.exists():
+        raise CliError(f"config file {path} does not exist")
+    text = file.read_text()
+    if file.suffix.lower() in (".yaml", ".yml"):
+        try:
+            import yaml
+        except ImportError:
+            raise CliError(
+                f"reading {path} needs pyyaml (pip install pyyaml); or give the config as JSON"
+            ) from None
+        data = yaml.safe_load(text)
+    else:
+        try:
+            data = json.loads(text)
+        except json.JSONDecodeError as error:
+            raise CliError(f"{path} is not valid JSON: {error}") from None
+    if not isinstance(data, dict):
+        raise CliError(f"{path} must hold a mapping of run settings, got {type(data).__name__}")
+    return data.get("spec", data) if "config_hash" in data else data  # a run folder's config.json
+
+
+def _train_spec(args: argparse.Namespace) -> Any:
+    from sb3_fed.experiments.grid import RunSpec
+
+    values = _read_config(args.config) if args.config else {}
+    flags = {
+        "method": args.method,
+        "seed": args.seed,
+        "total_traces": args.traces,
+        "thresholds": tuple(args.thresholds) if args.thresholds else None,
+        "threshold_mode": args.threshold_mode,
+        "e0": args.e0,
+        "n_hotspots": args.n_hotspots,
+        "federation_seed": args.federation_seed,
+        "net_arch": tuple(args.net_arch) if args.net_arch else None,
+        "local_batch": tuple(args.local_batch) if args.local_batch else None,
+        "master_batch": args.master_batch,
+        "learning_rate": args.learning_rate,
+        "gamma": args.gamma,
+        "checkpoint_every": args.checkpoint_every,
+    }
+    values.update({key: value for key, value in flags.items() if value is not None})
+    if args.env:
+        values["env_kwargs"] = {**values.get("env_kwargs", {}), **dict(args.env)}
+    budget = args.budget or values.pop("budget", "paper")
+    values.pop("budget", None)
+    method = values.pop("method", "fedpg-ap")
+    values.setdefault("experiment", "train")
+    try:
+        return RunSpec.from_budget(method, budget, **values)
+    except TypeError as error:  # an unknown key of the config file
+        from dataclasses import fields
+
+        valid = [f.name for f in fields(RunSpec)]
+        raise CliError(f"{error}; valid settings: {_names(valid)}") from None
+
+
+def _cmd_train(args: argparse.Namespace) -> int:
+    from sb3_fed.experiments.runner import run_one
+
+    spec = _train_spec(args)
+    run_dir = Path(args.out) / spec.experiment / spec.run_id
+    print(
+        f"{spec.run_id}: {spec.method_label}, {spec.total_traces:,} traces, config {spec.config_hash()} -> {run_dir}"
+    )
+    result = run_one(spec, run_dir, progress=not args.no_progress, verbose=args.verbose)
+    print(
+        f"{result.status}: {result.epochs} epochs, {result.traces:,} traces, final total reward "
+        f"{result.final_total_reward:.4g}, {result.wall_time_s:.1f} s; model {run_dir / 'model.zip'}"
+    )
+    return 0
+
+
+# --- run -----------------------------------------------------------------------------------
+
+
+def _print_results(name: str, results: Sequence[Any], out: str, threshold_mode: str) -> None:
+    from sb3_fed.experiments.grid import get_experiment
+    from sb3_fed.experiments.runner import experiment_dir
+
+    experiment = get_experiment(name)
+    counts: dict[str, int] = {}
+    for result in results:
+        counts[result.status] = counts.get(result.status, 0) + 1
+    runs = ", ".join(f"{n} {status}" for status, n in counts.items())
+    folder = experiment_dir(out, name, threshold_mode)
+    if experiment.kind == "validation":
+        print(f"{name}: runs of {experiment.source}: {runs}; median runs validated -> {folder}")
+    elif experiment.kind == "system":
+        print(f"{name}: env statistics -> {folder}")
+    else:
+        print(f"{name}: {runs} -> {folder}")
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    import torch
+
+    from sb3_fed.experiments.runner import run_all, run_experiment
+
+    torch.set_num_threads(1)
+    seeds = args.seeds
+    common = dict(
+        budget=args.budget,
+        seeds=seeds,
+        out=args.out,
+        workers=args.workers,
+        threshold_mode=args.threshold_mode,
+        progress=not args.no_progress,
+    )
+    if args.experiment == "all":
+        for name, results in run_all(**common).items():
+            _print_results(name, results, args.out, args.threshold_mode)
+    else:
+        results = run_experiment(args.experiment, **common)
+        _print_results(args.experiment, results, args.out, args.threshold_mode)
+    print(f"results in {args.out}; plot with `{PROG} plot FIGURE --results {args.out}`")
+    return 0
+
+
+# --- plot ----------------------------------------------------------------------------------
+
+
+def _cmd_plot(args: argparse.Namespace) -> int:
+    from sb3_fed.experiments.figures import FIGURES, plot_figure, save_figure
+
+    names = list(FIGURES) if args.figure == "all" else [args.figure]
+    out = Path(args.out) if args.out else Path(args.results) / "figures"
+    single_file = args.figure != "all" and args.out is not None and Path(args.out).suffix != ""
+    missing = []
+    for name in names:
+        try:
+            fig = plot_figure(name, args.results, threshold_mode=args.threshold_mode)
+        except FileNotFoundError as error:
+            if args.figure != "all":
+                raise
+            missing.append(f"{name}: {error}")
+            continue
+        path = out if single_file else out / f"{name}.{args.format}"
+        save_figure(fig, path, dpi=args.dpi)
+        print(f"{name}: {FIGURES[name].paper} -> {path}")
+    for line in missing:
+        print(f"skipped {line}", file=sys.stderr)
+    return 0
+
+
+# --- evaluate / render -----------------------------------------------------------------------
+
+
+def _model_and_spec(args: argparse.Namespace) -> tuple[Any, Any, Path]:
+    """Load MODEL (a model zip or a run folder) and its RunSpec (config.json beside it, or flags)."""
+    from sb3_fed.experiments.grid import RunSpec
+    from sb3_fed.experiments.runner import CONFIG_FILE, MODEL_FILE, model_class, read_run_config
+
+    path = Path(args.model)
+    if path.is_dir():
+        path = path / MODEL_FILE
+    if not path.exists() and path.with_suffix(".zip").exists():
+        path = path.with_suffix(".zip")
+    if not path.exists():
+        raise CliError(f"model {args.model} does not exist (give a model .zip or a run folder)")
+    if (path.parent / CONFIG_FILE).exists():
+        spec = read_run_config(path.parent)
+    else:
+        from sb3_fed.experiments.grid import get_budget
+
+        budget = get_budget(args.budget)
+        spec = RunSpec.from_budget(
+            args.method,
+            budget,
+            n_hotspots=args.n_hotspots or budget.n_hotspots,
+            federation_seed=args.federation_seed,
+            env_kwargs={**budget.env_kwargs, **dict(args.env or [])},
+        )
+    model = model_class(spec.method).load(path, device="cpu")
+    return model, spec, path
+
+
+def _cmd_evaluate(args: argparse.Namespace) -> int:
+    from sagin_envs.files import atomic_path
+    from sb3_fed.evaluation import model_policy, validate_federation
+    from sb3_fed.experiments.runner import make_run_federation
+
+    model, spec, path = _model_and_spec(args)
+    federation = make_run_federation(spec)
+    if model.n_nodes != federation.n_nodes:
+        raise CliError(
+            f"the model has {model.n_nodes} nodes, the federation {federation.n_nodes}: pass --n-hotspots"
+        )
+    rows: dict[str, dict[str, Any]] = {}
+    results = validate_federation(
+        lambda n: model_policy(model, node=n), federation, n_runs=args.runs, seed=args.seed
+    )
+    rows[spec.method] = {node: r.summary() for node, r in results.items()}
+    if args.references:
+        from sagin_envs.baselines import REFERENCE_POLICIES
+
+        for name, cls in REFERENCE_POLICIES.items():
+            ref = validate_federation(lambda n, cls=cls: cls, federation, n_runs=args.runs, seed=args.seed)
+            rows[name] = {node: r.summary() for node, r in ref.items()}
+    print(f"{path}: {spec.method_label}, {args.runs} fresh environments per node, seed {args.seed}")
+    print("| policy | node | mean rate (kbps) | CV | SD (kbps/slot) |\n|---|---|---|---|---|")
+    for policy, nodes in rows.items():
+        for node, summary in nodes.items():
+            print(
+                f"| {policy} | {node} | {summary['mean_rate_kbps']:.4g} | {summary['cv']:.3g} | {summary['sd']:.3g} |"
+            )
+    if args.json:
+        with atomic_path(args.json) as tmp:
+            tmp.write_text(
+                json.dumps(
+                    {"model": str(path), "runs": args.runs, "seed": args.seed, "results": rows}, indent=2
+                )
+            )
+        print(f"wrote {args.json}")
+    return 0
+
+
+def _cmd_render(args: argparse.Namespace) -> int:
+    from sagin_envs.baselines import rollout
+    from sagin_envs.render import save_gif
+    from sb3_fed.experiments.runner import make_run_federation
+
+    model, spec, path = _model_and_spec(args)
+    federation = make_run_federation(spec)
+    if not 0 <= args.node < federation.n_nodes:
+        raise CliError(f"--node must be in [0, {federation.n_nodes - 1}], got {args.node}")
+    env = federation.make_env(args.node, render_mode="rgb_array")
+
+    def policy(obs: Any, info: Any) -> Any:
+        return model.predict(obs, deterministic=True, node=args.node)[0]
+
+    episode = rollout(env, policy, seed=args.seed, render=True)
+    gif = save_gif(episode["frames"], args.gif, fps=args.fps)
+    env.close()
+    print(
+        f"node {args.node} of {path}: mean rate {episode['mean_rate_kbps']:.4g} kbps over {episode['steps']} slots; "
+        f"wrote {gif} ({len(episode['frames'])} frames)"
+    )
+    return 0
+
+
+# --- demo ----------------------------------------------------------------------------------
+
+
+def _cmd_demo(args: argparse.Namespace) -> int:
+    from sb3_fed.demo import run_demo
+
+    kwargs: dict[str, Any] = dict(
+        traces=args.traces,
+        seed=args.seed,
+        n_hotspots=args.n_hotspots,
+        eval_runs=args.eval_runs,
+        verbose=not args.quiet,
+        save_model=args.save_model,
+    )
+    if args.net_arch:
+        kwargs["net_arch"] = tuple(args.net_arch)
+    if args.env:
+        kwargs["env_kwargs"] = dict(args.env)
+    run_demo(args.out, **kwargs)
+    return 0
+
+
+# --- the parser ----------------------------------------------------------------------------
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of ``sagin-fed``."""
+    from sb3_fed.experiments.figures import FIGURES
+    from sb3_fed.experiments.grid import BUDGETS, EXPERIMENTS, METHODS, THRESHOLD_MODES
+
+    formatter = argparse.RawDescriptionHelpFormatter
+    parser = argparse.ArgumentParser(
+        prog=PROG,
+        formatter_class=formatter,
+        description="Federated, personalised policy gradients (FedPG-AP) on SAGIN hotspots: train, "
+        "reproduce the paper's experiments (Sec. V) and figures, evaluate and render models.",
+        epilog="examples:\n"
+        f"  {PROG} run all --budget quick --out results --workers 2\n"
+        f"  {PROG} plot all --results results\n"
+        f"  {PROG} train --method fedpg-ap --budget quick --seed 0 --out results\n"
+        f"  {PROG} evaluate results/training_comparison/fedpg-ap_seed0 --references\n"
+        f"  {PROG} render results/training_comparison/fedpg-ap_seed0 --gif node0.gif\n"
+        f"run `{PROG} COMMAND --help` for the options of each command, `{PROG} list` for the names.",
+    )
+    commands = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    budgets_help = "; ".join(f"{name}: {b.description}" for name, b in BUDGETS.items())
+    threshold_help = (
+        "absolute (the paper's thresholds, default) or relative (multiples of the epoch's median gradient "
+        "distance; the paper's pairs mapped by r = 0.9 + 0.2 (a - 2.5), results in EXPERIMENT-relative/). "
+        "At our gradient scale the paper's absolute thresholds always trigger (see FedPG's docstring)."
+    )
+
+    listing = commands.add_parser(
+        "list", help="list the experiments, budgets, figures and methods", description="List the names."
+    )
+    listing.set_defaults(run=_cmd_list)
+
+    train = commands.add_parser(
+        "train",
+        help="train one run from flags or a JSON/YAML config",
+        formatter_class=formatter,
+        description="Train one run into OUT/train/RUN_ID/ (config.json, metrics.csv, model.zip, DONE). "
+        "Settings: the budget's (--budget, else the config file's 'budget', else paper), replaced by "
+        "the --config file's (JSON; YAML with pyyaml installed; a run folder's config.json works too), "
+        "then by the flags. Rerunning the same command resumes an "
+        "interrupted run from its last checkpoint and skips a finished one.",
+    )
+    train.add_argument("--config", help="JSON or YAML file of run settings (RunSpec fields)")
+    train.add_argument("--method", choices=list(METHODS), help="method (default fedpg-ap)")
+    train.add_argument(
+        "--budget",
+        choices=list(BUDGETS),
+        help=f"base settings (default: the config file's, else paper). {budgets_help}",
+    )
+    train.add_argument("--seed", type=_non_negative_int, help="training seed (default 0)")
+    train.add_argument(
+        "--traces", type=_positive_int, help="budget in traces, local and master (default: the budget's)"
+    )
+    train.add_argument(
+        "--thresholds",
+        type=float,
+        nargs=2,
+        metavar=("CLOSE", "FAR"),
+        help="sigma_close sigma_far (default 2.5 3.0)",
+    )
+    train.add_argument("--threshold-mode", choices=THRESHOLD_MODES, help=threshold_help)
+    train.add_argument("--e0", type=_non_negative_int, help="initial partition e0 (default 1)")
+    train.add_argument("--n-hotspots", type=_positive_int, help="hotspots / local nodes N")
+    train.add_argument(
+        "--federation-seed", type=_non_negative_int, help="seed of the hotspot profiles (default 0)"
+    )
+    train.add_argument("--net-arch", type=_positive_int, nargs="+", metavar="UNITS", help="hidden layers")
+    train.add_argument(
+        "--local-batch", type=_positive_int, nargs=2, metavar=("LOW", "HIGH"), help="B ~ U[LOW, HIGH]"
+    )
+    train.add_argument("--master-batch", type=_positive_int, help="b, traces per master step")
+    train.add_argument("--learning-rate", type=float, help="step size of master and nodes (Adam)")
+    train.add_argument("--gamma", type=float, help="discount factor (default 0.99)")
+    train.add_argument("--checkpoint-every", type=_positive_int, help="epochs between checkpoints")
+    train.add_argument(
+        "--env",
+        type=_env_pair,
+        action="append",
+        metavar="KEY=VALUE",
+        help="env setting (SystemConfig field), repeatable",
+    )
+    train.add_argument("--out", default="results", help="results folder (default results)")
+    train.add_argument("--verbose", type=int, default=0, help="1: print SB3's log table every epoch")
+    train.add_argument("--no-progress", action="store_true", help="no progress bar")
+    train.set_defaults(run=_cmd_train)
+
+    run = commands.add_parser(
+        "run",
+        help="run an experiment of the paper (or all), resumable, in parallel",
+        formatter_class=formatter,
+        description="Run EXPERIMENT's runs into OUT/EXPERIMENT/RUN_ID/. Finished runs are skipped, "
+        "unfinished ones resume from their last checkpoint and end exactly as an uninterrupted run; "
+        "a folder of another config version, budget or threshold mode is refused. 'validation' "
+        "first runs training_comparison, then validates its median runs; 'system_model' computes "
+        "env statistics.\n\nexperiments:\n"
+        + "\n".join(f"  {n:<20} {', '.join(e.figures):<22} {e.title}" for n, e in EXPERIMENTS.items())
+        + "\n  all                  every experiment",
+    )
+    run.add_argument(
+        "experiment",
+        choices=[*EXPERIMENTS, "all"],
+        metavar="EXPERIMENT",
+        help=f"one of: {_names([*EXPERIMENTS, 'all'])}",
+    )
+    run.add_argument(
+        "--budget", choices=list(BUDGETS), default="quick", help=f"(default quick). {budgets_help}"
+    )
+    run.add_argument(
+        "--seeds", type=_positive_int, help="seeds 0 .. N-1 per group (default: the budget's, paper 5)"
+    )
+    run.add_argument("--out", default="results", help="results folder (default results)")
+    run.add_argument(
+        "--workers",
+        type=_positive_int,
+        default=1,
+        help="parallel processes, one torch thread each (default 1)",
+    )
+    run.add_argument("--threshold-mode", choices=THRESHOLD_MODES, default="absolute", help=threshold_help)
+    run.add_argument("--no-progress", action="store_true", help="no progress bars")
+    run.set_defaults(run=_cmd_run)
+
+    plot = commands.add_parser(
+        "plot",
+        help="plot a paper figure (or all) from stored results",
+        formatter_class=formatter,
+        description="Draw FIGURE from the results folder only (metrics.csv of the runs, the validation "
+        "and system-model CSVs) and save it.\n\nfigures:\n"
+        + "\n".join(f"  {n:<15} {e.paper}" for n, e in FIGURES.items())
+        + "\n  all             every figure whose results exist",
+    )
+    plot.add_argument(
+        "figure", choices=[*FIGURES, "all"], metavar="FIGURE", help=f"one of: {_names([*FIGURES, 'all'])}"
+    )
+    plot.add_argument("--results", default="results", help="results folder (default results)")
+    plot.add_argument("--out", help="output file (one figure) or folder (default RESULTS/figures)")
+    plot.add_argument(
+        "--format", default="png", choices=("png", "pdf", "svg"), help="file format (default png)"
+    )
+    plot.add_argument("--dpi", type=_positive_int, default=120, help="resolution (default 120)")
+    plot.add_argument(
+        "--threshold-mode", choices=THRESHOLD_MODES, default="absolute", help="which variant of the results"
+    )
+    plot.set_defaults(run=_cmd_plot)
+
+    for name, text, func in (
+        ("evaluate", "validate a saved model (paper Sec. V.D): rate, CV, SD per node", _cmd_evaluate),
+        ("render", "render one episode of a node's policy as a GIF", _cmd_render),
+    ):
+        sub = commands.add_parser(
+            name,
+            help=text,
+            formatter_class=formatter,
+            description=text
+            + ". MODEL is a model.zip or a run folder; the federation comes from the config.json beside it, "
+            "else from --budget/--method/--n-hotspots/--env.",
+        )
+        sub.add_argument("model", metavar="MODEL", help="model .zip or run folder")
+        sub.add_argument(
+            "--method",
+            choices=list(METHODS),
+            default="fedpg-ap",
+            help="without config.json: the model's method",
+        )
+        sub.add_argument(
+            "--budget", choices=list(BUDGETS), default="paper", help="without config.json: its env settings"
+        )
+        sub.add_argument("--n-hotspots", type=_positive_int, help="without config.json: N")
+        sub.add_argument("--federation-seed", type=_non_negative_int, default=0, help="without config.json")
+        sub.add_argument(
+            "--env",
+            type=_env_pair,
+            action="append",
+            metavar="KEY=VALUE",
+            help="without config.json: env setting",
+        )
+        sub.add_argument(
+            "--seed", type=_non_negative_int, default=0, help="seed of the environments (default 0)"
+        )
+        if name == "evaluate":
+            sub.add_argument(
+                "--runs", type=_positive_int, default=100, help="fresh environments per node (paper: 100)"
+            )
+            sub.add_argument("--references", action="store_true", help="also the reference policies (bounds)")
+            sub.add_argument("--json", help="also write the numbers to this JSON file")
+        else:
+            sub.add_argument("--gif", required=True, help="output GIF")
+            sub.add_argument("--node", type=_non_negative_int, default=0, help="node / hotspot (default 0)")
+            sub.add_argument("--fps", type=float, default=4.0, help="frames per second (default 4)")
+        sub.set_defaults(run=func)
+
+    demo = commands.add_parser(
+        "demo",
+        help="train FedPG-AP briefly, validate it, write a figure, a GIF and a summary",
+        description="The main job on its defaults: FedPG-AP on the default 5-hotspot federation for a short "
+        "budget, validated beside the reference policies (sb3_fed.demo.run_demo).",
+    )
+    demo.add_argument("--out", default="out", help="output folder (default out)")
+    demo.add_argument(
+        "--traces", type=_positive_int, default=1500, help="training budget in traces (default 1500)"
+    )
+    demo.add_argument("--seed", type=_non_negative_int, default=0, help="seed (default 0)")
+    demo.add_argument("--n-hotspots", type=_positive_int, default=5, help="hotspots N (default 5)")
+    demo.add_argument(
+        "--eval-runs", type=_positive_int, default=20, help="validation runs per node (default 20)"
+    )
+    demo.add_argument(
+        "--net-arch",
+        type=_positive_int,
+        nargs="+",
+        metavar="UNITS",
+        help="hidden layers (default 1024 512 256)",
+    )
+    demo.add_argument(
+        "--env", type=_env_pair, action="append", metavar="KEY=VALUE", help="env setting, repeatable"
+    )
+    demo.add_argument("--save-model", action="store_true", help="also save the model")
+    demo.add_argument("--quiet", action="store_true", help="print nothing")
+    demo.set_defaults(run=_cmd_demo)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``sagin-fed``; returns the exit status.
+
+    :param argv: the arguments (default ``sys.argv[1:]``)
+    """
+    os.environ.setdefault("MPLBACKEND", "Agg")
+    from sb3_fed.experiments.runner import LocalLearnerUnavailable, ResultsMismatchError, RunFailedError
+
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    prefix = f"{PROG} {args.command}: error:"
+    try:
+        return args.run(args)
+    except RunFailedError as error:
+        print(f"{prefix} {error}", file=sys.stderr)
+        return 1
+    except (
+        CliError,
+        ResultsMismatchError,
+        LocalLearnerUnavailable,
+        ValueError,
+        FileNotFoundError,
+        KeyError,
+    ) as error:
+        message = error.args[0] if isinstance(error, KeyError) and error.args else error
+        print(f"{prefix} {message}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,709 @@
+"""The paper's evaluation (Sec. V), declared once: budgets, experiments and their runs.
+
+Every run of the paper is a :class:`RunSpec`: a method, its personalisation settings, a seed
+and the budget's problem size. An :class:`Experiment` is a set of *groups* (one curve of a
+figure: a method, a threshold pair, an initial partition) times the seeds. The registry
+:data:`EXPERIMENTS` holds the paper's experiments:
+
+=======================  ==========================  =============================================
+experiment               paper                       groups (x seeds)
+=======================  ==========================  =============================================
+``training_comparison``  Figs. 5-8                   FedPG-AP, FedPG-NP, FedPG-FP, SVRPG
+``thresholds``           Table II, Figs. 9-10        FedPG-AP with (2.0, 2.5), (2.0, 3.0),
+                                                     (2.5, 3.0), (2.5, 3.5), (3.0, 3.5); e0 = 1
+``initial_partition``    Figs. 11-12                 FedPG-AP with e0 in {0, 1, 2}
+``validation``           Figs. 13-14                 no training of its own: the median runs of
+                                                     ``training_comparison``, 100 fresh envs each
+``local_learners``       (notebook 06)               FedPG-AP with GPOMDP, PPO and A2C as the local
+                                                     learner
+``system_model``         Figs. 2-3                   no training: env statistics
+=======================  ==========================  =============================================
+
+Budgets (:data:`BUDGETS`):
+
+- ``paper``: the paper's settings (Sec. V.A): default env (N = 5, K = 10, M = 120, C = 50,
+  T = 30), network 1024-512-256, B in [60, 70], b = 32, 30,000 traces, 5 seeds.
+- ``quick``: the whole grid in minutes (CI, a first look): K = 5, M = 16, C = 8, T = 10,
+  network 64-64-64, B in [8, 10], b = 4, 1,200 traces, 2 seeds.
+- ``test``: seconds per run, for the test suite.
+
+The paper's windows "early 0-8,000 traces" (loss slope, Fig. 8) and "final 10,000 traces"
+(late-stage std, insets of Figs. 5, 9, 11) are scaled to the budget:
+:attr:`Budget.early_traces` = 8/30 and :attr:`Budget.final_traces` = 1/3 of its traces.
+
+Thresholds. At our gradient scale the paper's absolute thresholds (2.5, 3.0) always trigger
+(``||mu_n||`` is about 35-90 at the paper's network; see ``FedPG(thresholds=...)``), so every
+node but the median one is sent to e0 - 1 every epoch. The experiments are declared with the
+paper's absolute thresholds; ``threshold_mode="relative"`` (``sagin-fed run ... --threshold-mode
+relative``) runs the same grid with thresholds as multiples of the epoch's median pairwise
+gradient distance, mapped from the paper's pairs by the fixed affine map
+r = 0.9 + 0.2 (a - 2.5) (:data:`RELATIVE_THRESHOLDS`): the paper's (2.5, 3.0) becomes (0.9, 1.0),
+the split FedPG's docstring measured at the paper's setting, and the order of the buffer areas
+of Table II is kept. Relative results go to their own folder (``EXPERIMENT-relative``) and are
+never mixed with absolute ones.
+
+Every result folder stores :data:`CONFIG_VERSION` and the run's :meth:`RunSpec.config_hash`
+(hash of everything that changes its numbers); the runner refuses a folder written by another
+version or config.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import inspect
+import json
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+#: Version of the experiment declarations and of the results layout. Bump it whenever a change
+#: makes stored results incomparable (a new default, another metric definition).
+CONFIG_VERSION = 1
+
+#: method -> (label, constructor settings). ``svrpg`` is :class:`~sb3_fed.IndependentSVRPG`.
+METHODS: dict[str, tuple[str, dict[str, Any]]] = {
+    "fedpg-ap": ("FedPG-AP", {"personalization": "adaptive"}),
+    "fedpg-np": ("FedPG-NP", {"personalization": "none"}),
+    "fedpg-fp": ("FedPG-FP", {"personalization": "fixed"}),
+    "svrpg": ("SVRPG", {}),
+    "ppo-local": ("FedPG-AP (PPO local)", {"personalization": "adaptive", "local_learner": "PPO"}),
+    "a2c-local": ("FedPG-AP (A2C local)", {"personalization": "adaptive", "local_learner": "A2C"}),
+}
+THRESHOLD_MODES = ("absolute", "relative")
+#: The threshold pairs of Table II, in its order.
+PAPER_THRESHOLD_PAIRS: tuple[tuple[float, float], ...] = (
+    (2.0, 2.5),
+    (2.0, 3.0),
+    (2.5, 3.0),
+    (2.5, 3.5),
+    (3.0, 3.5),
+)
+#: Paper's (absolute) pair -> relative pair, r = 0.9 + 0.2 (a - 2.5) (see the module docstring).
+RELATIVE_THRESHOLDS: dict[tuple[float, float], tuple[float, float]] = {
+    (2.0, 2.5): (0.8, 0.9),
+    (2.0, 3.0): (0.8, 1.0),
+    (2.5, 3.0): (0.9, 1.0),
+    (2.5, 3.5): (0.9, 1.1),
+    (3.0, 3.5): (1.0, 1.1),
+}
+PAPER_THRESHOLDS = (2.5, 3.0)
+PAPER_E0 = 1
+#: The paper's training-curve windows (Sec. V.B), out of its 30,000 traces.
+PAPER_EARLY_TRACES, PAPER_FINAL_TRACES, PAPER_TRACES = 8_000, 10_000, 30_000
+
+
+def _names(mapping: Mapping[str, Any]) -> str:
+    return ", ".join(mapping)
+
+
+def _check_int(name: str, value: Any, low: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or value < low:
+        raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
+    return int(value)
+
+
+def _check_float(name: str, value: Any, low: float = -math.inf, strict: bool = False) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        raise ValueError(f"{name} must be a finite number, got {value!r}")
+    if value < low or (strict and value == low):
+        raise ValueError(f"{name} must be {'>' if strict else '>='} {low}, got {value!r}")
+    return float(value)
+
+
+def _check_pair(name: str, value: Any) -> tuple[Any, Any]:
+    if isinstance(value, str) or not isinstance(value, Sequence) or len(value) != 2:
+        raise ValueError(f"{name} must be a pair of 2 numbers, got {value!r}")
+    return value[0], value[1]
+
+
+def _check_env_kwargs(env_kwargs: Any) -> dict[str, Any]:
+    """Validate env arguments against ``SystemConfig`` (keys and values) and make them JSON-ready."""
+    from sagin_envs.config import SystemConfig
+
+    if not isinstance(env_kwargs, Mapping):
+        raise ValueError(f"env_kwargs must be a dict of SystemConfig fields, got {env_kwargs!r}")
+    valid = SystemConfig.field_names()
+    unknown = sorted(set(env_kwargs) - set(valid))
+    if unknown:
+        raise ValueError(f"env_kwargs: unknown keys {unknown}; valid keys: {', '.join(valid)}")
+    SystemConfig(**dict(env_kwargs))  # validates the values (raises ValueError with the field name)
+    return {
+        key: list(value) if isinstance(value, tuple) else value for key, value in sorted(env_kwargs.items())
+    }
+
+
+def local_learner_available() -> bool:
+    """Whether this FedPG accepts ``local_learner=`` (PPO / A2C as the local learner, DESIGN 4.1)."""
+    from sb3_fed.fedpg import FedPG
+
+    return "local_learner" in inspect.signature(FedPG.__init__).parameters
+
+
+@dataclass(frozen=True)
+class Budget:
+    """
+    The problem size and training budget shared by every run of a grid.
+
+    :param name: ``"paper"``, ``"quick"`` or ``"test"``
+    :param total_traces: traces per run, local and master (paper: 30,000)
+    :param n_seeds: default number of seeds (runs per group; paper: 5)
+    :param n_hotspots: N, local nodes (paper: 5)
+    :param env_kwargs: ``SystemConfig`` fields of every hotspot (paper: none, the defaults)
+    :param net_arch: hidden layers of the policy (paper: 1024-512-256, Tanh)
+    :param local_batch: B ~ U[low, high] traces per node and epoch (paper: [60, 70])
+    :param master_batch: b, traces per master inner step (paper: 32)
+    :param learning_rate: step size of the master and the nodes (Adam)
+    :param checkpoint_every: save a checkpoint every this many epochs
+    :param eval_runs: fresh environments per node in the validation (paper: 100)
+    :param system_episodes: episodes per link budget for the system-model statistics (Figs. 2-3)
+    :param system_env_kwargs: env of the system-model statistics (default: the paper's env)
+    :param learner_steps: with a local learner (PPO / A2C): env steps per node and round (its
+        ``n_steps``), B x T at the budget's mean B, so a round samples as many traces as FedPG's epoch
+    :param learner_batch: PPO's minibatch size
+    :param learner_epochs: PPO's epochs per round
+    :param description: one line for ``--help`` and the docs
+    """
+
+    name: str
+    total_traces: int
+    n_seeds: int
+    n_hotspots: int
+    env_kwargs: dict[str, Any]
+    net_arch: tuple[int, ...]
+    local_batch: tuple[int, int]
+    master_batch: int
+    learning_rate: float
+    checkpoint_every: int
+    eval_runs: int
+    system_episodes: int
+    system_env_kwargs: dict[str, Any] = field(default_factory=dict)
+    learner_steps: int = 1950
+    learner_batch: int = 195
+    learner_epochs: int = 10
+    description: str = ""
+
+    def learner_kwargs(self, learner: str, gamma: float = 0.99) -> dict[str, Any]:
+        """``local_learner_kwargs`` of ``learner`` (``"PPO"`` or ``"A2C"``) at this budget.
+
+        One round is one rollout of :attr:`learner_steps` per node (then ``train()``), with the
+        budget's learning rate and the runs' gamma; PPO takes :attr:`learner_batch` and
+        :attr:`learner_epochs`. Not in the paper: chosen to match FedPG's per-epoch sampling.
+        """
+        kwargs: dict[str, Any] = {
+            "n_steps": self.learner_steps,
+            "learning_rate": self.learning_rate,
+            "gamma": gamma,
+        }
+        if learner == "PPO":
+            kwargs.update(batch_size=self.learner_batch, n_epochs=self.learner_epochs)
+        return kwargs
+
+    @property
+    def early_traces(self) -> int:
+        """The paper's early window, 0-8,000 of 30,000 traces, scaled to this budget (Fig. 8)."""
+        return round(self.total_traces * PAPER_EARLY_TRACES / PAPER_TRACES)
+
+    @property
+    def final_traces(self) -> int:
+        """The paper's final window, the last 10,000 of 30,000 traces, scaled (insets of Figs. 5, 9, 11)."""
+        return round(self.total_traces * PAPER_FINAL_TRACES / PAPER_TRACES)
+
+
+BUDGETS: dict[str, Budget] = {
+    "paper": Budget(
+        name="paper",
+        total_traces=30_000,
+        n_seeds=5,
+        n_hotspots=5,
+        env_kwargs={},
+        net_arch=(1024, 512, 256),
+        local_batch=(60, 70),
+        master_batch=32,
+        learning_rate=1e-3,
+        checkpoint_every=10,
+        eval_runs=100,
+        system_episodes=400,
+        description="the paper's settings: default env, net 1024-512-256, B in [60, 70], b = 32, "
+        "30,000 traces, 5 seeds (hours per run on a CPU core)",
+    ),
+    "quick": Budget(
+        name="quick",
+        total_traces=1200,
+        n_seeds=2,
+        n_hotspots=5,
+        env_kwargs={"n_users": 5, "n_elements": 16, "phase_levels": 8, "horizon": 10},
+        net_arch=(64, 64, 64),
+        local_batch=(8, 10),
+        master_batch=4,
+        learning_rate=3e-3,
+        checkpoint_every=5,
+        eval_runs=100,
+        system_episodes=100,
+        learner_steps=90,
+        learner_batch=45,
+        learner_epochs=4,
+        description="the whole grid in minutes (CI, a first look): K = 5, M = 16, C = 8, T = 10, "
+        "net 64-64-64, B in [8, 10], b = 4, 1,200 traces, 2 seeds",
+    ),
+    "test": Budget(
+        name="test",
+        total_traces=80,
+        n_seeds=2,
+        n_hotspots=3,
+        env_kwargs={"n_users": 3, "n_elements": 4, "phase_levels": 4, "horizon": 5},
+        net_arch=(16, 16, 16),
+        local_batch=(4, 5),
+        master_batch=2,
+        learning_rate=3e-3,
+        checkpoint_every=2,
+        eval_runs=8,
+        system_episodes=8,
+        system_env_kwargs={"n_users": 3, "n_elements": 4, "phase_levels": 4, "horizon": 5},
+        learner_steps=20,
+        learner_batch=10,
+        learner_epochs=2,
+        description="seconds per run, for the test suite: N = 3, K = 3, M = 4, C = 4, T = 5, net 16-16-16, 80 traces",
+    ),
+}
+
+
+def get_budget(name: str | Budget) -> Budget:
+    """The budget called ``name`` (a :class:`Budget` is returned as is).
+
+    :param name: one of :data:`BUDGETS`
+    """
+    if isinstance(name, Budget):
+        return name
+    if name not in BUDGETS:
+        raise ValueError(f"unknown budget {name!r}; valid budgets: {_names(BUDGETS)}")
+    return BUDGETS[name]
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """
+    One training run: everything that determines its numbers, validated on creation.
+
+    :param method: one of :data:`METHODS` (``fedpg-ap``, ``fedpg-np``, ``fedpg-fp``, ``svrpg``,
+        ``ppo-local``, ``a2c-local``)
+    :param seed: training seed (``FedPG(seed=...)``); the federation is ``federation_seed``'s
+    :param total_traces: budget in traces, local and master
+    :param thresholds: (sigma_close, sigma_far) of Alg. 2 (used by the adaptive methods)
+    :param threshold_mode: ``"absolute"`` (paper) or ``"relative"`` (multiples of the median distance)
+    :param e0: initial partition (FedPG-AP / -FP), in [0, len(net_arch)]
+    :param n_hotspots: N, local nodes
+    :param federation_seed: seed of :func:`sagin_envs.make_federation` (same hotspots for every seed)
+    :param env_kwargs: ``SystemConfig`` fields shared by the hotspots
+    :param net_arch: hidden layers of the policy
+    :param local_batch: B ~ U[low, high]
+    :param master_batch: b
+    :param learning_rate: step size (master and nodes)
+    :param gamma: discount of the reward-to-go
+    :param local_learner_kwargs: ``FedPG(local_learner_kwargs=...)`` of ``ppo-local`` / ``a2c-local``
+        (default from the budget, :meth:`Budget.learner_kwargs`); empty for the other methods
+    :param experiment: the experiment the run belongs to (not part of the config hash)
+    :param group: the curve it belongs to, e.g. ``"fedpg-ap"`` or ``"t2.5-3.0"`` (not hashed)
+    :param label: legend label (not hashed)
+    :param budget: the budget's name (not hashed: the numbers above are)
+    :param checkpoint_every: epochs between checkpoints (not hashed for the native methods: resuming
+        is exact; hashed for the local-learner methods, see :meth:`fingerprint`)
+    """
+
+    method: str
+    seed: int = 0
+    total_traces: int = 30_000
+    thresholds: tuple[float, float] = PAPER_THRESHOLDS
+    threshold_mode: str = "absolute"
+    e0: int = PAPER_E0
+    n_hotspots: int = 5
+    federation_seed: int = 0
+    env_kwargs: dict[str, Any] = field(default_factory=dict)
+    net_arch: tuple[int, ...] = (1024, 512, 256)
+    local_batch: tuple[int, int] = (60, 70)
+    master_batch: int = 32
+    learning_rate: float = 1e-3
+    gamma: float = 0.99
+    local_learner_kwargs: dict[str, Any] = field(default_factory=dict)
+    experiment: str = "train"
+    group: str = ""
+    label: str = ""
+    budget: str = "custom"
+    checkpoint_every: int = 10
+
+    #: fields that do not change the run's numbers (left out of :meth:`config_hash`)
+    PRESENTATION_FIELDS = ("experiment", "group", "label", "budget", "checkpoint_every")
+
+    def __post_init__(self) -> None:
+        set_ = object.__setattr__
+        if self.method not in METHODS:
+            raise ValueError(f"unknown method {self.method!r}; valid methods: {_names(METHODS)}")
+        set_(self, "seed", _check_int("seed", self.seed, 0))
+        set_(self, "total_traces", _check_int("total_traces", self.total_traces, 1))
+        close, far = _check_pair("thresholds", self.thresholds)
+        close, far = _check_float("thresholds[0]", close, 0.0), _check_float("thresholds[1]", far, 0.0)
+        if not close < far:
+            raise ValueError(f"thresholds must satisfy 0 <= sigma_close < sigma_far, got {self.thresholds!r}")
+        set_(self, "thresholds", (close, far))
+        if self.threshold_mode not in THRESHOLD_MODES:
+            raise ValueError(
+                f"unknown threshold_mode {self.threshold_mode!r}; valid modes: {', '.join(THRESHOLD_MODES)}"
+            )
+        if (
+            isinstance(self.net_arch, str | bytes)
+            or not isinstance(self.net_arch, Sequence)
+            or not self.net_arch
+        ):
+            raise ValueError(f"net_arch must be a non-empty list of layer sizes, got {self.net_arch!r}")
+        set_(self, "net_arch", tuple(_check_int("net_arch[i]", v, 1) for v in self.net_arch))
+        set_(self, "e0", _check_int("e0", self.e0, 0))
+        if self.e0 > len(self.net_arch):
+            raise ValueError(
+                f"e0 must be in [0, {len(self.net_arch)}] (Z - 1 for {len(self.net_arch)} hidden layers), got {self.e0}"
+            )
+        set_(self, "n_hotspots", _check_int("n_hotspots", self.n_hotspots, 2))
+        set_(self, "federation_seed", _check_int("federation_seed", self.federation_seed, 0))
+        set_(self, "env_kwargs", _check_env_kwargs(self.env_kwargs))
+        low, high = _check_pair("local_batch", self.local_batch)
+        low, high = _check_int("local_batch[0]", low, 1), _check_int("local_batch[1]", high, 1)
+        if low > high:
+            raise ValueError(f"local_batch must satisfy low <= high, got {self.local_batch!r}")
+        set_(self, "local_batch", (low, high))
+        set_(self, "master_batch", _check_int("master_batch", self.master_batch, 1))
+        set_(self, "learning_rate", _check_float("learning_rate", self.learning_rate, 0.0, strict=True))
+        gamma = _check_float("gamma", self.gamma, 0.0, strict=True)
+        if gamma > 1.0:
+            raise ValueError(f"gamma must be in (0, 1], got {self.gamma!r}")
+        set_(self, "gamma", gamma)
+        set_(self, "checkpoint_every", _check_int("checkpoint_every", self.checkpoint_every, 1))
+        kwargs = self.local_learner_kwargs
+        if not isinstance(kwargs, Mapping) or not all(isinstance(k, str) for k in kwargs):
+            raise ValueError(f"local_learner_kwargs must be a dict of keyword arguments, got {kwargs!r}")
+        if kwargs and "local_learner" not in METHODS[self.method][1]:
+            raise ValueError(
+                f"local_learner_kwargs apply to the local-learner methods "
+                f"({', '.join(m for m in METHODS if 'local_learner' in METHODS[m][1])}) only, not {self.method!r}"
+            )
+        set_(self, "local_learner_kwargs", dict(sorted(kwargs.items())))
+        if not self.group:
+            set_(self, "group", self.method)
+        if not self.label:
+            set_(self, "label", METHODS[self.method][0])
+
+    @property
+    def run_id(self) -> str:
+        """Folder name of the run: ``GROUP_seedS``."""
+        return f"{self.group}_seed{self.seed}"
+
+    @property
+    def method_label(self) -> str:
+        """The method's name in the paper (``FedPG-AP`` ...)."""
+        return METHODS[self.method][0]
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready dict of every field (:meth:`from_dict` inverts it)."""
+        out = dataclasses.asdict(self)
+        for key in ("thresholds", "net_arch", "local_batch"):
+            out[key] = list(out[key])
+        return out
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> RunSpec:
+        """A spec from :meth:`to_dict`'s form; unknown keys are refused with the valid ones.
+
+        :param data: field name -> value
+        """
+        valid = [f.name for f in dataclasses.fields(cls)]
+        unknown = sorted(set(data) - set(valid))
+        if unknown:
+            raise ValueError(f"unknown run settings {unknown}; valid settings: {', '.join(valid)}")
+        values = dict(data)
+        for key in ("thresholds", "net_arch", "local_batch"):
+            if key in values and isinstance(values[key], list):
+                values[key] = tuple(values[key])
+        return cls(**values)
+
+    @property
+    def uses_local_learner(self) -> bool:
+        """Whether the method trains stock SB3 learners on the nodes (``ppo-local``, ``a2c-local``)."""
+        return "local_learner" in METHODS[self.method][1]
+
+    def fingerprint(self) -> dict[str, Any]:
+        """What changes the run's numbers, with :data:`CONFIG_VERSION`.
+
+        ``checkpoint_every`` is part of it for the local-learner methods only: their runs train in
+        one ``learn()`` call per checkpoint interval, and a learner restarts its episodes at every
+        ``learn()`` (see :mod:`sb3_fed.local_learners`), so the interval shapes the run.
+        """
+        hidden = [
+            f for f in self.PRESENTATION_FIELDS if not (f == "checkpoint_every" and self.uses_local_learner)
+        ]
+        out = {k: v for k, v in self.to_dict().items() if k not in hidden}
+        out["config_version"] = CONFIG_VERSION
+        return out
+
+    def config_hash(self) -> str:
+        """Short SHA-256 of :meth:`fingerprint` (canonical JSON)."""
+        text = json.dumps(self.fingerprint(), sort_keys=True, separators=(",", ":"))
+        return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+    def replace(self, **changes: Any) -> RunSpec:
+        """A copy with some fields changed (validated again)."""
+        return dataclasses.replace(self, **changes)
+
+    @classmethod
+    def from_budget(cls, method: str, budget: str | Budget = "paper", **changes: Any) -> RunSpec:
+        """A run of ``method`` at a budget's problem size; ``changes`` override any field.
+
+        :param method: one of :data:`METHODS`
+        :param budget: one of :data:`BUDGETS`
+        """
+        budget = get_budget(budget)
+        values: dict[str, Any] = dict(
+            method=method,
+            total_traces=budget.total_traces,
+            n_hotspots=budget.n_hotspots,
+            env_kwargs=dict(budget.env_kwargs),
+            net_arch=budget.net_arch,
+            local_batch=budget.local_batch,
+            master_batch=budget.master_batch,
+            learning_rate=budget.learning_rate,
+            budget=budget.name,
+            checkpoint_every=budget.checkpoint_every,
+        )
+        values.update(changes)
+        learner = METHODS[method][1].get("local_learner") if method in METHODS else None
+        if learner is not None and "local_learner_kwargs" not in changes:
+            values["local_learner_kwargs"] = budget.learner_kwargs(learner, values.get("gamma", 0.99))
+        return cls(**values)
+
+
+@dataclass(frozen=True)
+class Group:
+    """
+    One curve of an experiment: a method and its settings, run once per seed.
+
+    :param group: identifier (run folders are ``GROUP_seedS``)
+    :param label: legend label (a ``{thresholds}`` field is filled with the pair in use)
+    :param method: one of :data:`METHODS`
+    :param thresholds: the paper's (absolute) pair; mapped by :data:`RELATIVE_THRESHOLDS` in relative mode
+    :param e0: initial partition
+    """
+
+    group: str
+    label: str
+    method: str
+    thresholds: tuple[float, float] = PAPER_THRESHOLDS
+    e0: int = PAPER_E0
+
+    def thresholds_for(self, threshold_mode: str) -> tuple[float, float]:
+        """The pair used in ``threshold_mode`` (the paper's pair, or its relative counterpart)."""
+        if threshold_mode == "absolute":
+            return self.thresholds
+        if threshold_mode == "relative":
+            return RELATIVE_THRESHOLDS[tuple(self.thresholds)]
+        raise ValueError(
+            f"unknown threshold_mode {threshold_mode!r}; valid modes: {', '.join(THRESHOLD_MODES)}"
+        )
+
+
+@dataclass(frozen=True)
+class Experiment:
+    """
+    One experiment of the paper: its groups, the figures they feed, and how it runs.
+
+    :param name: key in :data:`EXPERIMENTS`
+    :param title: one line
+    :param figures: the paper's figures and tables it reproduces
+    :param groups: the curves (empty for experiments without training)
+    :param kind: ``"training"`` (groups x seeds), ``"validation"`` (Sec. V.D on ``source``'s
+        median runs) or ``"system"`` (env statistics, no training)
+    :param source: the training experiment a validation reads
+    """
+
+    name: str
+    title: str
+    figures: tuple[str, ...]
+    groups: tuple[Group, ...] = ()
+    kind: str = "training"
+    source: str | None = None
+
+    def folder(self, threshold_mode: str = "absolute") -> str:
+        """Results folder name: ``NAME`` (absolute thresholds) or ``NAME-relative``."""
+        if threshold_mode not in THRESHOLD_MODES:
+            raise ValueError(
+                f"unknown threshold_mode {threshold_mode!r}; valid modes: {', '.join(THRESHOLD_MODES)}"
+            )
+        if self.kind == "system" or threshold_mode == "absolute":
+            return self.name
+        return f"{self.name}-relative"
+
+    def runs(
+        self,
+        budget: str | Budget = "quick",
+        seeds: int | Sequence[int] | None = None,
+        threshold_mode: str = "absolute",
+    ) -> list[RunSpec]:
+        """The runs of this experiment (groups x seeds), in group order then seed order.
+
+        :param budget: one of :data:`BUDGETS`
+        :param seeds: a number of seeds (0 .. n - 1), explicit seeds, or None for the budget's
+        :param threshold_mode: ``"absolute"`` (the paper's pairs) or ``"relative"``
+        """
+        budget = get_budget(budget)
+        seed_list = seed_values(budget.n_seeds if seeds is None else seeds)
+        specs = []
+        for group in self.groups:
+            thresholds = group.thresholds_for(threshold_mode)
+            label = group.label.format(thresholds=f"({thresholds[0]:g}, {thresholds[1]:g})")
+            for seed in seed_list:
+                specs.append(
+                    RunSpec.from_budget(
+                        group.method,
+                        budget,
+                        seed=seed,
+                        thresholds=thresholds,
+                        threshold_mode=threshold_mode,
+                        e0=group.e0,
+                        experiment=self.name,
+                        group=group.group,
+                        label=label,
+                    )
+                )
+        return specs
+
+    def manifest(self, budget: str | Budget, threshold_mode: str = "absolute") -> dict[str, Any]:
+        """What the results folder records about the experiment (and checks on reuse)."""
+        budget = get_budget(budget)
+        groups = []
+        for group in self.groups:
+            spec = self.runs(budget, [0], threshold_mode)[len(groups)]
+            groups.append(
+                {
+                    "group": group.group,
+                    "label": spec.label,
+                    "method": group.method,
+                    "thresholds": list(spec.thresholds),
+                    "paper_thresholds": list(group.thresholds),
+                    "e0": group.e0,
+                }
+            )
+        return {
+            "config_version": CONFIG_VERSION,
+            "experiment": self.name,
+            "kind": self.kind,
+            "title": self.title,
+            "figures": list(self.figures),
+            "budget": budget.name,
+            "threshold_mode": threshold_mode if self.kind != "system" else "absolute",
+            "total_traces": budget.total_traces,
+            "early_traces": budget.early_traces,
+            "final_traces": budget.final_traces,
+            "source": self.source,
+            "groups": groups,
+        }
+
+
+def seed_values(seeds: int | Sequence[int]) -> list[int]:
+    """``n`` -> [0, ..., n - 1]; a sequence of seeds is checked and kept.
+
+    :param seeds: a number of seeds (>= 1) or the seeds
+    """
+    if isinstance(seeds, int) and not isinstance(seeds, bool):
+        return list(range(_check_int("seeds", seeds, 1)))
+    values = [_check_int("seed", s, 0) for s in seeds]
+    if not values or len(set(values)) != len(values):
+        raise ValueError(f"seeds must be distinct non-negative integers, got {list(seeds)!r}")
+    return values
+
+
+def _threshold_group(pair: tuple[float, float]) -> Group:
+    return Group(f"t{pair[0]:.1f}-{pair[1]:.1f}", "{thresholds}", "fedpg-ap", thresholds=pair)
+
+
+EXPERIMENTS: dict[str, Experiment] = {
+    "training_comparison": Experiment(
+        name="training_comparison",
+        title="FedPG-AP vs FedPG-NP, FedPG-FP and SVRPG, (2.5, 3.0), e0 = 1",
+        figures=("Fig. 5", "Fig. 6", "Fig. 7", "Fig. 8"),
+        groups=tuple(Group(m, METHODS[m][0], m) for m in ("fedpg-ap", "fedpg-np", "fedpg-fp", "svrpg")),
+    ),
+    "thresholds": Experiment(
+        name="thresholds",
+        title="FedPG-AP with the five threshold pairs of Table II, e0 = 1",
+        figures=("Table II", "Fig. 9", "Fig. 10"),
+        groups=tuple(_threshold_group(pair) for pair in PAPER_THRESHOLD_PAIRS),
+    ),
+    "initial_partition": Experiment(
+        name="initial_partition",
+        title="FedPG-AP with initial partition e0 in {0, 1, 2}, (2.5, 3.0)",
+        figures=("Fig. 11", "Fig. 12"),
+        groups=tuple(Group(f"e0-{e0}", f"e0 = {e0}", "fedpg-ap", e0=e0) for e0 in (0, 1, 2)),
+    ),
+    "validation": Experiment(
+        name="validation",
+        title="median run's policies of each method, 100 fresh environments per node; reference policies as bounds",
+        figures=("Fig. 13", "Fig. 14"),
+        kind="validation",
+        source="training_comparison",
+    ),
+    "local_learners": Experiment(
+        name="local_learners",
+        title="FedPG-AP with GPOMDP, PPO and A2C as the local learner (use --threshold-mode relative: "
+        "pseudo-gradients have their own scale)",
+        figures=("notebook 06",),
+        groups=(
+            Group("fedpg-ap", "GPOMDP (FedPG-AP)", "fedpg-ap"),
+            Group("ppo-local", "PPO local", "ppo-local"),
+            Group("a2c-local", "A2C local", "a2c-local"),
+        ),
+    ),
+    "system_model": Experiment(
+        name="system_model",
+        title="system model: geometry, orbit and handover, FAS correlation, FAS vs non-FAS rates, both link budgets",
+        figures=("Fig. 2", "Fig. 3"),
+        kind="system",
+    ),
+}
+
+
+def get_experiment(name: str | Experiment) -> Experiment:
+    """The experiment called ``name``; an unknown name lists the valid ones.
+
+    :param name: one of :data:`EXPERIMENTS`
+    """
+    if isinstance(name, Experiment):
+        return name
+    if name not in EXPERIMENTS:
+        raise ValueError(f"unknown experiment {name!r}; valid experiments: {_names(EXPERIMENTS)}")
+    return EXPERIMENTS[name]
+
+
+def buffer_area(thresholds: tuple[float, float]) -> float:
+    """Table II's buffer area A = pi (sigma_far^2 - sigma_close^2).
+
+    :param thresholds: (sigma_close, sigma_far)
+    """
+    close, far = thresholds
+    return math.pi * (far**2 - close**2)
+
+
+__all__ = [
+    "BUDGETS",
+    "CONFIG_VERSION",
+    "EXPERIMENTS",
+    "METHODS",
+    "PAPER_THRESHOLD_PAIRS",
+    "RELATIVE_THRESHOLDS",
+    "THRESHOLD_MODES",
+    "Budget",
+    "Experiment",
+    "Group",
+    "RunSpec",
+    "buffer_area",
+    "get_budget",
+    "get_experiment",
+    "local_learner_available",
+    "seed_values",
+]

@@ -1,0 +1,266 @@
+"""The experiment runner: results layout, exact resume after a crash, skip finished runs, refuse other configs."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch as th
+
+from sb3_fed.experiments import grid, runner
+from sb3_fed.experiments.grid import EXPERIMENTS, RunSpec
+from sb3_fed.experiments.runner import (
+    FAULT_ENV,
+    WALL_CLOCK_COLUMNS,
+    InjectedFault,
+    ResultsMismatchError,
+    RunFailedError,
+    load_model,
+    read_metrics,
+    run_experiment,
+    run_one,
+    run_specs,
+)
+
+ROOT = Path(__file__).resolve().parents[2]
+needs_local_learner = pytest.mark.skipif(
+    not grid.local_learner_available(), reason="FedPG(local_learner=...) is not available"
+)
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _one_thread():
+    threads = th.get_num_threads()
+    th.set_num_threads(1)
+    yield
+    th.set_num_threads(threads)
+
+
+def _spec(**changes) -> RunSpec:
+    # test budget, 7-8 epochs, a checkpoint every 2 epochs
+    method = changes.pop("method", "fedpg-ap")
+    values = dict(total_traces=140, checkpoint_every=2, experiment="test_runner")
+    values.update(changes)
+    return RunSpec.from_budget(method, "test", **values)
+
+
+def _rows(run_dir: Path) -> list[dict[str, str]]:
+    with open(run_dir / "metrics.csv", newline="") as handle:
+        rows = list(csv.DictReader(handle))
+    return [{k: v for k, v in row.items() if k not in WALL_CLOCK_COLUMNS} for row in rows]
+
+
+def _parameters(run_dir: Path) -> list[th.Tensor]:
+    model, _ = load_model(run_dir)
+    return [p.detach().clone() for node in model.node_policies for p in node.parameters()] + [
+        p.detach().clone() for p in model.policy.parameters()
+    ]
+
+
+@pytest.fixture(scope="module")
+def straight(tmp_path_factory) -> dict[str, Path]:
+    """Uninterrupted runs of FedPG-AP and SVRPG (the reference for the resume tests)."""
+    root = tmp_path_factory.mktemp("straight")
+    dirs = {}
+    methods = ["fedpg-ap", "svrpg"] + (["ppo-local"] if grid.local_learner_available() else [])
+    for method in methods:
+        result = run_one(_spec(method=method), root / method)
+        assert result.status == "trained"
+        dirs[method] = root / method
+    return dirs
+
+
+def test_results_layout(straight):
+    run_dir = straight["fedpg-ap"]
+    assert sorted(p.name for p in run_dir.iterdir()) == ["DONE", "config.json", "metrics.csv", "model.zip"]
+    config = json.loads((run_dir / "config.json").read_text())
+    spec = _spec()
+    assert config["config_hash"] == spec.config_hash() and config["config_version"] == grid.CONFIG_VERSION
+    assert RunSpec.from_dict(config["spec"]) == spec
+    metrics = read_metrics(run_dir)
+    n_epochs = len(metrics["epoch"])
+    assert n_epochs >= 5 and np.array_equal(metrics["epoch"], np.arange(1, n_epochs + 1))
+    assert metrics["traces"][-1] >= 140 and np.all(np.diff(metrics["traces"]) > 0)
+    for column in (
+        "timesteps",
+        "total_reward",
+        "total_reward_node_2",
+        "local_loss",
+        "master_loss",
+        "grad_distance_mean",
+        "distance_to_median_node_0",
+        "partition_node_1",
+        "inner_loop_length",
+        "iw_max",
+        "iw_ess",
+        "wall_time_s",
+    ):
+        assert column in metrics, column
+    assert np.allclose(
+        metrics["total_reward"], np.mean([metrics[f"total_reward_node_{n}"] for n in range(3)], axis=0)
+    )
+    done = json.loads((run_dir / "DONE").read_text())
+    assert done["epochs"] == n_epochs and done["traces"] == metrics["traces"][-1]
+
+
+@pytest.mark.parametrize(
+    "method", ["fedpg-ap", "svrpg", pytest.param("ppo-local", marks=needs_local_learner)]
+)
+def test_a_crashed_run_resumes_to_the_same_final_metrics(tmp_path, monkeypatch, straight, method):
+    run_dir = tmp_path / "run"
+    monkeypatch.setenv(
+        FAULT_ENV, "3"
+    )  # crash after epoch 3: its metrics are written, the checkpoint is epoch 2's
+    with pytest.raises(InjectedFault, match="after epoch 3"):
+        run_one(_spec(method=method), run_dir)
+    assert len(_rows(run_dir)) == 3 and (run_dir / "checkpoint.zip").exists()
+    assert not (run_dir / "DONE").exists() and not (run_dir / "model.zip").exists()
+    monkeypatch.delenv(FAULT_ENV)
+    result = run_one(_spec(method=method), run_dir)  # the same call again
+    assert result.status == "resumed"
+    assert _rows(run_dir) == _rows(straight[method])  # exact, every column but the wall clock
+    if method != "ppo-local":
+        assert all(th.equal(a, b) for a, b in zip(_parameters(run_dir), _parameters(straight[method])))
+    assert not (run_dir / "checkpoint.zip").exists() and (run_dir / "DONE").exists()
+
+
+def test_a_finished_run_is_not_recomputed(straight, monkeypatch):
+    run_dir = straight["fedpg-ap"]
+    before = {p.name: p.stat().st_mtime_ns for p in run_dir.iterdir()}
+
+    def fail(*args, **kwargs):
+        raise AssertionError("a finished run must not be rebuilt")
+
+    monkeypatch.setattr(runner, "build_model", fail)
+    monkeypatch.setattr(runner, "make_run_federation", fail)
+    result = run_one(_spec(), run_dir)
+    assert result.status == "skipped" and result.epochs == len(_rows(run_dir))
+    assert {p.name: p.stat().st_mtime_ns for p in run_dir.iterdir()} == before
+
+
+@pytest.mark.slow  # two fresh Python processes (imports of torch and SB3 dominate)
+def test_killed_process_resumes_exactly(tmp_path, straight):
+    """SIGKILL in the middle of `sagin-fed train` (no clean-up at all), then the same command again."""
+    spec = _spec()
+    args = [sys.executable, "-m", "sb3_fed.cli", "train", "--config", str(tmp_path / "spec.json")]
+    args += ["--out", str(tmp_path), "--no-progress"]
+    (tmp_path / "spec.json").write_text(json.dumps({**spec.to_dict(), "experiment": "killed"}))
+    env = {**os.environ, FAULT_ENV: "5:kill", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+    env["PYTHONPATH"] = os.pathsep.join([str(ROOT), env.get("PYTHONPATH", "")])
+    killed = subprocess.run(args, env=env, capture_output=True, text=True, timeout=300)
+    assert killed.returncode == -9, killed.stderr
+    run_dir = tmp_path / "killed" / spec.run_id
+    assert len(_rows(run_dir)) == 5 and (run_dir / "checkpoint.zip").exists()
+    del env[FAULT_ENV]
+    resumed = subprocess.run(args, env=env, capture_output=True, text=True, timeout=300)
+    assert resumed.returncode == 0, resumed.stderr
+    assert resumed.stdout.splitlines()[-1].startswith("resumed:")
+    assert _rows(run_dir) == _rows(straight["fedpg-ap"])
+
+
+def test_another_config_is_refused_not_mixed_in(tmp_path, straight):
+    run_dir = tmp_path / "run"
+    run_one(_spec(total_traces=40), run_dir)
+    with pytest.raises(ResultsMismatchError, match="differing settings: seed, total_traces"):
+        run_one(_spec(seed=5), run_dir)
+    config = json.loads((run_dir / "config.json").read_text())
+    config["config_version"] = grid.CONFIG_VERSION - 1
+    (run_dir / "config.json").write_text(json.dumps(config))
+    with pytest.raises(ResultsMismatchError, match="config version 0, this is version 1"):
+        run_one(_spec(total_traces=40), run_dir)
+
+
+def test_an_experiment_folder_of_another_budget_is_refused(tmp_path, monkeypatch):
+    exp_dir = tmp_path / "training_comparison"
+    exp_dir.mkdir()
+    manifest = EXPERIMENTS["training_comparison"].manifest("quick")
+    (exp_dir / "experiment.json").write_text(json.dumps(manifest))
+    monkeypatch.setattr(runner, "run_specs", lambda *a, **k: pytest.fail("must refuse before running"))
+    with pytest.raises(ResultsMismatchError, match="budget='quick', this run has budget='test'"):
+        run_experiment("training_comparison", "test", out=tmp_path, progress=False)
+
+
+@pytest.mark.slow  # two process pools of spawned workers
+def test_parallel_workers_give_the_same_results_and_report_failures(tmp_path, monkeypatch):
+    specs = [_spec(method=m, total_traces=60, experiment="par") for m in ("fedpg-ap", "fedpg-np", "svrpg")]
+    inline = run_specs(specs, tmp_path / "inline", workers=1, progress=False)
+    assert [r.status for r in inline] == ["trained"] * 3
+    monkeypatch.setenv(FAULT_ENV, "2")  # every worker's run crashes after epoch 2
+    with pytest.raises(RunFailedError, match=r"3 of 3 runs failed .*rerun the same command to resume"):
+        run_specs(specs, tmp_path / "pool", workers=2, progress=False)
+    monkeypatch.delenv(FAULT_ENV)
+    pooled = run_specs(specs, tmp_path / "pool", workers=2, progress=False)
+    assert [r.status for r in pooled] == ["resumed"] * 3
+    for spec in specs:
+        assert _rows(tmp_path / "pool" / spec.run_id) == _rows(tmp_path / "inline" / spec.run_id)
+    again = run_specs(specs, tmp_path / "pool", workers=1, progress=False)
+    assert [r.status for r in again] == ["skipped"] * 3
+
+
+def test_validation_uses_the_median_run_and_the_reference_bounds(tmp_path):
+    from sb3_fed.experiments.validation import median_and_worst, run_validation
+
+    run_experiment("validation", "test", seeds=3, out=tmp_path, progress=False)
+    out = tmp_path / "validation"
+    with open(out / "summary.csv", newline="") as handle:
+        summary = list(csv.DictReader(handle))
+    everything = [r for r in summary if r["node"] == "all"]
+    assert [r["policy"] for r in everything] == [
+        "fedpg-ap",
+        "fedpg-np",
+        "fedpg-fp",
+        "svrpg",
+        "random",
+        "aligned-hover",
+        "csi-oracle",
+    ]
+    assert all(int(r["n_runs"]) == 3 * grid.BUDGETS["test"].eval_runs for r in everything)  # 3 nodes
+    by_group = runner.load_runs(tmp_path, "training_comparison")
+    for row in (r for r in everything if r["kind"] == "method"):
+        median, worst = median_and_worst(by_group[row["policy"]], grid.BUDGETS["test"].final_traces)
+        finals = sorted(
+            runner.final_window_mean(r.metrics, "total_reward", grid.BUDGETS["test"].final_traces)
+            for r in by_group[row["policy"]]
+        )
+        assert row["source_run"] == median.run_id
+        assert (
+            runner.final_window_mean(median.metrics, "total_reward", grid.BUDGETS["test"].final_traces)
+            == finals[1]
+        )
+        assert (
+            runner.final_window_mean(worst.metrics, "total_reward", grid.BUDGETS["test"].final_traces)
+            == finals[0]
+        )
+    with open(out / "rates.csv", newline="") as handle:
+        rates = list(csv.DictReader(handle))
+    assert len(rates) == 7 * 3 * grid.BUDGETS["test"].eval_runs
+    mtime = (out / "summary.csv").stat().st_mtime_ns
+    run_validation(tmp_path, "test", progress=False)  # unchanged inputs: skipped
+    assert (out / "summary.csv").stat().st_mtime_ns == mtime
+
+
+def test_system_model_statistics(tmp_path):
+    run_experiment("system_model", "test", out=tmp_path, progress=False)
+    out = tmp_path / "system_model"
+    names = {p.name for p in out.iterdir()}
+    assert {
+        "orbit.csv",
+        "fas_correlation.csv",
+        "rate_cdf.csv",
+        "rate_summary.csv",
+        "users.csv",
+        "DONE",
+    } <= names
+    with open(out / "rate_summary.csv", newline="") as handle:
+        summary = {(r["link_budget"], r["user"]): float(r["mean_rate_kbps"]) for r in csv.DictReader(handle)}
+    # the paper preset's LR distance in km is +60 dB (DESIGN 3.2): far higher rates than 'physical'
+    assert summary[("paper", "fas")] > 1e3 * summary[("physical", "fas")]
+    with open(out / "fas_correlation.csv", newline="") as handle:
+        correlation = np.array([[float(v) for v in row] for row in list(csv.reader(handle))[1:]])
+    assert correlation.shape == (25, 25) and np.allclose(np.diag(correlation), 1.0)
