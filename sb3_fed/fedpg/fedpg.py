@@ -16,7 +16,9 @@ lines 14-20 SVRPG inner loop          :meth:`~FederatedPolicyGradient._master_in
 ====================================  =========================================  ==========================
 
 :meth:`collect_rollouts` runs lines 2-10 and :meth:`train` lines 11-20, where SB3's on-policy
-algorithms have them.
+algorithms have them. With ``local_learner=PPO`` (any SB3 ``OnPolicyAlgorithm``), lines 9-11 are
+each node's own ``collect_rollouts`` + ``train`` and mu_n its parameter change
+(:mod:`sb3_fed.local_learners`).
 
 Logger keys (SB3 logger, so stdout / CSV / TensorBoard work; one row per epoch; these names are stable):
 
@@ -47,6 +49,7 @@ hook of a :class:`~sb3_fed.callbacks.FedCallback`.
 
 from __future__ import annotations
 
+import copy
 import io
 import pathlib
 import warnings
@@ -83,6 +86,14 @@ from sb3_fed.estimators import (
     set_flat_grad,
 )
 from sb3_fed.fedpg.policies import FedPolicy, policy_aliases
+from sb3_fed.local_learners import (
+    LocalLearners,
+    attach_node_envs,
+    check_local_learner,
+    complete_policy_kwargs,
+    master_fallback,
+    resolve_learner_policy,
+)
 from sb3_fed.master import INNER_LOOP_CONVENTIONS, MasterStep, SVRPGMaster
 from sb3_fed.personalization import (
     PersonalizationResult,
@@ -212,6 +223,26 @@ class FederatedPolicyGradient(OnPolicyAlgorithm):
     :param inner_loop: Inner-loop length convention: ``"scsg"`` (P(M = k) = (1 - p) p^k, k >= 0,
         p = B / (B + b), mean B / b) or ``"fedpg_br"`` (numpy's geometric with b / (B + b), mean 1 + B / b).
     :param aggregation: ``"mean"`` (paper) or an :class:`~sb3_fed.aggregation.AggregationStrategy`.
+    :param local_learner: None (the native GPOMDP estimator) or an SB3 ``OnPolicyAlgorithm`` subclass
+        (PPO, A2C, sb3-contrib's TRPO, your own): each node then trains an instance of it on its env,
+        one rollout (its ``n_steps``) and one ``train()`` per epoch, and its parameter change
+        theta_before - theta_after is the node's mu_n (see :mod:`sb3_fed.local_learners`). ``policy``
+        is then the learners' policy (``"MlpPolicy"`` is the learner's; ``"HybridMlpPolicy"`` is
+        :class:`~sb3_fed.common.hybrid_policy.HybridActorCriticPolicy` on ``FlattenHybridAction``
+        nodes) and ``policy_kwargs`` its arguments. The SVRPG master needs a FedPolicy: with any other
+        policy class it falls back to ``master=None`` with a warning. ``local_batch``,
+        ``local_learning_rate``, ``gamma``, ``normalize_advantage``, ``advantage_eps`` and
+        ``max_episode_steps`` do not apply to the nodes then (the learner has its own).
+    :param local_learner_kwargs: Keyword arguments of the local learner (``n_steps``, ``learning_rate``,
+        ``batch_size``...); ``policy``, ``policy_kwargs``, ``seed``, ``device``, ``verbose`` and
+        ``tensorboard_log`` are FedPG's.
+    :param server_learning_rate: With a local learner: step size of the global update
+        theta <- theta - eta_s mu (plain SGD), float or schedule; default 1.0, which makes the shared
+        layers the mean of the nodes' trained layers (FedAvg).
+    :param layer_map: With a local learner: which parameters form the layers z = 0..Z-1, as a list of
+        Z lists of parameter names or module prefixes, or a callable ``policy -> list``; parameters
+        named by none stay local (never aggregated). Default: hidden layers of the policy net, then
+        the action head; the value net local (:func:`~sb3_fed.local_learners.actor_critic_layer_map`).
     :param n_nodes: Number of nodes when ``env`` is a single env id / env / factory.
     :param env_kwargs: Keyword arguments of ``gym.make`` / ``gym.make_vec`` when nodes are env ids.
     :param max_episode_steps: Cap on a trace's length (default: the env spec's, else 100,000).
@@ -254,6 +285,10 @@ class FederatedPolicyGradient(OnPolicyAlgorithm):
         iw_clip: float | None = 10.0,
         inner_loop: str = "scsg",
         aggregation: str | AggregationStrategy = "mean",
+        local_learner: type[OnPolicyAlgorithm] | None = None,
+        local_learner_kwargs: dict[str, Any] | None = None,
+        server_learning_rate: float | Schedule | None = None,
+        layer_map: Any = None,
         n_nodes: int | None = None,
         env_kwargs: dict[str, Any] | None = None,
         max_episode_steps: int | None = None,
@@ -297,10 +332,27 @@ class FederatedPolicyGradient(OnPolicyAlgorithm):
                 UserWarning,
                 stacklevel=2,
             )
+        if local_learner is None:
+            for name, value in [("local_learner_kwargs", local_learner_kwargs), ("layer_map", layer_map)]:
+                if value is not None:
+                    raise ValueError(f"{name} applies to local learners only: pass local_learner=... too")
+            if server_learning_rate is not None:
+                raise ValueError(
+                    "server_learning_rate applies to local learners only (native FedPG: learning_rate)"
+                )
+        else:
+            local_learner_kwargs = check_local_learner(local_learner, local_learner_kwargs)
+            server_learning_rate = 1.0 if server_learning_rate is None else server_learning_rate
+            _check_rate(server_learning_rate, "server_learning_rate")
+            policy = resolve_learner_policy(local_learner, policy)
+            master = master_fallback(master, policy, local_learner)
 
         fed_env = None
         if env is not None:
             fed_env = FederatedVecEnv.from_spec(env, n_nodes, env_kwargs, monitor_wrapper)
+            if local_learner is not None:
+                attach_node_envs(fed_env, env, n_nodes, env_kwargs)
+                policy_kwargs = complete_policy_kwargs(policy, policy_kwargs, fed_env)
 
         super().__init__(
             policy,
@@ -346,6 +398,10 @@ class FederatedPolicyGradient(OnPolicyAlgorithm):
         self.iw_clip = iw_clip
         self.inner_loop = inner_loop
         self.aggregation = aggregation
+        self.local_learner = local_learner
+        self.local_learner_kwargs = local_learner_kwargs
+        self.server_learning_rate = server_learning_rate
+        self.layer_map = layer_map
         self.env_kwargs = env_kwargs
         self.max_episode_steps = max_episode_steps
         self.n_nodes = fed_env.n_nodes if fed_env is not None else n_nodes
@@ -362,6 +418,8 @@ class FederatedPolicyGradient(OnPolicyAlgorithm):
         self._callback: BaseCallback | None = None
         self._local_traces: list[TraceBatch] = []
         self._stop_requested = False
+        self._local_learners: LocalLearners | None = None
+        self._local_learner_state: dict[str, Any] | None = None
 
         if _init_setup_model:
             self._setup_model()
@@ -382,17 +440,20 @@ class FederatedPolicyGradient(OnPolicyAlgorithm):
         if self.n_nodes is None:
             raise ValueError("n_nodes: cannot build a FedPG model without an env or n_nodes")
 
-        self.policy = self._make_policy(self.lr_schedule)
-        if not hasattr(self.policy, "layer_groups"):
-            raise ValueError(
-                f"policy: {self.policy_class.__name__} has no layer_groups(); FedPG needs a FedPolicy (sb3_fed.fedpg.policies)"
-            )
-        self._layer_groups = self.policy.layer_groups()
-        self._n_layers = len(self._layer_groups)
-        self._param_layer = layer_index(self.policy, self._layer_groups)
-        self._param_names = [name for name, _ in self.policy.named_parameters()]
-        self.node_policies = nn.ModuleList(self._make_node_policies())
-        self._snapshot_policy = self._make_policy(self.lr_schedule)
+        if self.local_learner is not None:
+            self._setup_local_learners()
+        else:
+            self.policy = self._make_policy(self.lr_schedule)
+            if not hasattr(self.policy, "layer_groups"):
+                raise ValueError(
+                    f"policy: {self.policy_class.__name__} has no layer_groups(); FedPG needs a FedPolicy (sb3_fed.fedpg.policies)"
+                )
+            self._layer_groups = self.policy.layer_groups()
+            self._n_layers = len(self._layer_groups)
+            self._param_layer = layer_index(self.policy, self._layer_groups)
+            self._param_names = [name for name, _ in self.policy.named_parameters()]
+            self.node_policies = nn.ModuleList(self._make_node_policies())
+            self._snapshot_policy = self._make_policy(self.lr_schedule)
         self._snapshot_policy.set_training_mode(False)
 
         self.personalization_strategy.setup(self.n_nodes, self._n_layers)
@@ -406,6 +467,33 @@ class FederatedPolicyGradient(OnPolicyAlgorithm):
             iw_clip=self.iw_clip,
             inner_loop=self.inner_loop,
         )
+
+    def _setup_local_learners(self) -> None:
+        """With ``local_learner``: one learner per node; the global model has the learners' architecture."""
+        self.lr_schedule = FloatSchedule(self.server_learning_rate)
+        self._local_learners = LocalLearners(
+            self.local_learner,
+            self.local_learner_kwargs,
+            self.policy_class,
+            self.policy_kwargs,
+            self.n_nodes,
+            self.observation_space,
+            self.action_space,
+            getattr(self.env, "node_env_fns", None),
+            self.seed,
+            self.device,
+            self.layer_map,
+            self._local_learner_state,
+            lambda: self.logger,
+        )
+        self._local_learner_state = self._local_learners.state
+        self.policy = self._local_learners.make_global_policy(self.lr_schedule(1))
+        layer_map = self._local_learners.layer_map
+        self._layer_groups = layer_map.groups
+        self._n_layers = layer_map.n_layers
+        self._param_names = layer_map.federated
+        self.node_policies = nn.ModuleList(self._local_learners.policies)
+        self._snapshot_policy = copy.deepcopy(self.policy)
 
     def _make_policy(self, lr_schedule: Schedule) -> FedPolicy:
         policy = self.policy_class(
@@ -429,20 +517,27 @@ class FederatedPolicyGradient(OnPolicyAlgorithm):
         :param env: The new federation.
         :param force_reset: Passed to SB3's ``set_env``.
         """
-        fed_env = FederatedVecEnv.from_spec(env, None if _is_multi(env) else self.n_nodes, self.env_kwargs)
+        n_nodes = None if _is_multi(env) else self.n_nodes
+        fed_env = FederatedVecEnv.from_spec(env, n_nodes, self.env_kwargs)
         if fed_env.n_nodes != self.n_nodes:
             raise ValueError(f"env: the model has {self.n_nodes} nodes, the env given {fed_env.n_nodes}")
         super().set_env(fed_env, force_reset)
+        if self._local_learners is not None:
+            attach_node_envs(fed_env, env, n_nodes, self.env_kwargs)
+            self._local_learners.set_envs(getattr(fed_env, "node_env_fns", None))
 
     def set_random_seed(self, seed: int | None = None) -> None:
         """
-        Seed the global RNGs as SB3 does, and restart the model's own generator (B, M, env and sampling seeds).
+        Seed the global RNGs as SB3 does, and restart the model's own generator (B, M, env and sampling seeds)
+        and, with local learners, every node's.
 
         :param seed: The seed.
         """
         super().set_random_seed(seed)
         if seed is not None:
             self._rng = np.random.default_rng(seed)
+            if self._local_learners is not None:
+                self._local_learners.reseed(seed)
 
     # --- the training loop -------------------------------------------------------------------
 
@@ -504,6 +599,8 @@ class FederatedPolicyGradient(OnPolicyAlgorithm):
         self._callback = callback
         self._stop_requested = False
         iteration = 0
+        if self._local_learners is not None:
+            self._local_learners.start_learning()  # seeded env resets: load() then learn() continues exactly
 
         callback.on_training_start(locals(), globals())
         assert self.env is not None
@@ -566,11 +663,14 @@ class FederatedPolicyGradient(OnPolicyAlgorithm):
         """
         self._begin_epoch()
         callback.on_rollout_start()
-        traces = []
-        for node in range(self.n_nodes):
-            self._compose(node)
-            traces.append(self._sample_local(env, node, self._epoch_local_batch))
-        self._local_traces = traces
+        if self._local_learners is not None:
+            self._collect_learner_rollouts()
+        else:
+            traces = []
+            for node in range(self.n_nodes):
+                self._compose(node)
+                traces.append(self._sample_local(env, node, self._epoch_local_batch))
+            self._local_traces = traces
         callback.update_locals(locals())
         callback.on_rollout_end()
         return True
@@ -605,6 +705,21 @@ class FederatedPolicyGradient(OnPolicyAlgorithm):
         self.num_timesteps += traces.n_steps
         return traces
 
+    def _collect_learner_rollouts(self) -> None:
+        """With ``local_learner``: compose each node's policy, then run its learner's ``collect_rollouts``."""
+        assert self._local_learners is not None and self.ep_info_buffer is not None
+        rewards, episodes = [], []
+        for node in range(self.n_nodes):
+            self._compose(node)
+            stats = self._local_learners.collect(node, self._current_progress_remaining)
+            self.num_timesteps += stats.n_steps
+            self.num_traces += len(stats.episodes)
+            self.ep_info_buffer.extend(stats.episodes)
+            rewards.append(stats.total_reward)
+            episodes.append(len(stats.episodes))
+        self._learner_rewards = np.asarray(rewards)
+        self._learner_episodes = int(np.mean(episodes))
+
     def _update_trace_info(self, traces: TraceBatch) -> None:
         assert self.ep_info_buffer is not None
         returns = traces.returns.tolist()[-self._stats_window_size :]
@@ -615,12 +730,18 @@ class FederatedPolicyGradient(OnPolicyAlgorithm):
 
     def train(self) -> None:
         """Alg. 1 lines 11-20 on the traces of :meth:`collect_rollouts`, then log the epoch."""
-        self._update_learning_rates()
-        gradients, losses = self._local_gradients(self._local_traces)
-        if self.local_update:
-            self._local_update(gradients)
+        if self._local_learners is not None:
+            self._update_learning_rate(self.policy.optimizer)  # the server's
+            gradients, losses = self._learner_pseudo_gradients()
+        else:
+            self._update_learning_rates()
+            gradients, losses = self._local_gradients(self._local_traces)
+            if self.local_update:
+                self._local_update(gradients)
         decision = self._personalize(gradients)
         mu = self._aggregate(gradients)
+        if self._local_learners is not None:
+            mu = self._local_learners.full_vector(mu)  # zero on the local (never aggregated) parameters
         steps = self._master_inner_loop(mu)
         self._end_epoch(losses, decision, steps)
 
@@ -649,12 +770,30 @@ class FederatedPolicyGradient(OnPolicyAlgorithm):
             check_finite(gradient, f"node {node}, stage 'local gradients' (epoch {self._n_epochs})")
             gradients.append(gradient)
             losses.append(float(loss.detach()))
+        total_rewards = np.asarray([float(t.returns.mean()) for t in traces])
+        return self._report_local_gradients(gradients, losses, total_rewards, self._epoch_local_batch)
+
+    def _learner_pseudo_gradients(self) -> tuple[th.Tensor, np.ndarray]:
+        """With ``local_learner``: each learner's ``train()``, then mu_n = theta_before - theta_after."""
+        assert self._local_learners is not None
+        gradients, losses = [], []
+        for node in range(self.n_nodes):
+            gradient, loss = self._local_learners.train(node, int(self._partition[node]), self.local_update)
+            check_finite(gradient, f"node {node}, stage 'pseudo-gradient' (epoch {self._n_epochs})")
+            gradients.append(gradient)
+            losses.append(loss)
+        return self._report_local_gradients(gradients, losses, self._learner_rewards, self._learner_episodes)
+
+    def _report_local_gradients(
+        self, gradients: list[th.Tensor], losses: list[float], total_rewards: np.ndarray, n_traces: int
+    ) -> tuple[th.Tensor, np.ndarray]:
+        """Call the ``on_local_gradients`` hook and keep what the epoch's log needs."""
         data = LocalGradientsData(
             epoch=self._n_epochs,
             gradients=th.stack(gradients),
             losses=np.asarray(losses),
-            total_rewards=np.asarray([float(t.returns.mean()) for t in traces]),
-            n_traces=self._epoch_local_batch,
+            total_rewards=total_rewards,
+            n_traces=n_traces,
             partition=self._partition.copy(),
             parameter_names=list(self._param_names),
         )
@@ -817,6 +956,7 @@ class FederatedPolicyGradient(OnPolicyAlgorithm):
             "_param_layer",
             "_param_names",
             "_local_lr_schedule",
+            "_local_learners",
         ]
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
@@ -855,7 +995,9 @@ class FederatedPolicyGradient(OnPolicyAlgorithm):
                 path.seek(0)
             assert data is not None
             n_nodes = data.get("n_nodes")
-            env = FederatedVecEnv.from_spec(env, None if _is_multi(env) else n_nodes, data.get("env_kwargs"))
+            spec, spec_nodes = env, None if _is_multi(env) else n_nodes
+            env = FederatedVecEnv.from_spec(spec, spec_nodes, data.get("env_kwargs"))
+            attach_node_envs(env, spec, spec_nodes, data.get("env_kwargs"))
             if env.n_nodes != n_nodes:
                 raise ValueError(f"env: the saved model has {n_nodes} nodes, the env given {env.n_nodes}")
         return super().load(path, env, device, custom_objects, print_system_info, force_reset, **kwargs)
