@@ -26,6 +26,7 @@ import gymnasium as gym
 import numpy as np
 
 import sagin_envs  # noqa: F401  (registers SAGIN-Hotspot-v0)
+from sagin_envs.argtypes import non_negative_int, positive_int
 from sagin_envs.baselines import REFERENCE_POLICIES, evaluate_reference_policies, make_policy, rollout
 from sagin_envs.config import HANDOVERS, LINK_BUDGETS, LOS_MODELS, SAMPLERS, SATELLITE_STARTS, SystemConfig
 from sagin_envs.federation import make_federation
@@ -176,26 +177,6 @@ def _rollout(args: argparse.Namespace) -> int:
     return 0
 
 
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be a positive integer (>= 1), got {value}")
-    return value
-
-
-def _seed(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be an integer >= 0, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be an integer >= 0, got {value}")
-    return value
-
-
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``sagin-envs``."""
     parser = argparse.ArgumentParser(
@@ -214,7 +195,7 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument(
         "--policy", choices=POLICY_NAMES, default="aligned-hover", help="(default aligned-hover)"
     )
-    demo.add_argument("--seed", type=_seed, default=0, help="episode seed (default 0)")
+    demo.add_argument("--seed", type=non_negative_int, default=0, help="episode seed (default 0)")
     demo.add_argument("--out", default="out", help="output folder (default out)")
     _add_env_options(demo)
     demo.set_defaults(run=_demo)
@@ -225,9 +206,11 @@ def build_parser() -> argparse.ArgumentParser:
         description="Markdown table of the reference policies' mean rate (kbps) on the default "
         "federation for link_budget='paper' and 'physical', then one JSON line with the numbers.",
     )
-    table.add_argument("--episodes", type=_positive_int, default=20, help="episodes per hotspot (default 20)")
-    table.add_argument("--seed", type=_seed, default=0, help="federation and episode seed (default 0)")
-    table.add_argument("--n-hotspots", type=_positive_int, default=5, help="hotspots N (default 5)")
+    table.add_argument("--episodes", type=positive_int, default=20, help="episodes per hotspot (default 20)")
+    table.add_argument(
+        "--seed", type=non_negative_int, default=0, help="federation and episode seed (default 0)"
+    )
+    table.add_argument("--n-hotspots", type=positive_int, default=5, help="hotspots N (default 5)")
     _add_env_options(table, exclude=("link_budget", *_PROFILE_OPTIONS))
     table.set_defaults(run=_reference_table)
 
@@ -238,8 +221,10 @@ def build_parser() -> argparse.ArgumentParser:
         "and print each episode's mean rate.",
     )
     roll.add_argument("--policy", choices=POLICY_NAMES, required=True, help="reference policy")
-    roll.add_argument("--episodes", type=_positive_int, default=1, help="number of episodes (default 1)")
-    roll.add_argument("--seed", type=_seed, default=0, help="seed of the first episode (default 0)")
+    roll.add_argument("--episodes", type=positive_int, default=1, help="number of episodes (default 1)")
+    roll.add_argument(
+        "--seed", type=non_negative_int, default=0, help="seed of the first episode (default 0)"
+    )
     _add_env_options(roll)
     roll.set_defaults(run=_rollout)
     return parser

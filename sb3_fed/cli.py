@@ -25,31 +25,13 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from sagin_envs.argtypes import non_negative_int, positive_int
+
 PROG = "sagin-fed"
 
 
 class CliError(Exception):
     """Bad input found after parsing (reported as ``sagin-fed COMMAND: error: ...``, status 2)."""
-
-
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
-    return value
-
-
-def _non_negative_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}")
-    return value
 
 
 def _env_pair(text: str) -> tuple[str, Any]:
@@ -409,9 +391,9 @@ def build_parser() -> argparse.ArgumentParser:
         choices=list(BUDGETS),
         help=f"base settings (default: the config file's, else paper). {budgets_help}",
     )
-    train.add_argument("--seed", type=_non_negative_int, help="training seed (default 0)")
+    train.add_argument("--seed", type=non_negative_int, help="training seed (default 0)")
     train.add_argument(
-        "--traces", type=_positive_int, help="budget in traces, local and master (default: the budget's)"
+        "--traces", type=positive_int, help="budget in traces, local and master (default: the budget's)"
     )
     train.add_argument(
         "--thresholds",
@@ -421,19 +403,19 @@ def build_parser() -> argparse.ArgumentParser:
         help="sigma_close sigma_far (default 2.5 3.0)",
     )
     train.add_argument("--threshold-mode", choices=THRESHOLD_MODES, help=threshold_help)
-    train.add_argument("--e0", type=_non_negative_int, help="initial partition e0 (default 1)")
-    train.add_argument("--n-hotspots", type=_positive_int, help="hotspots / local nodes N")
+    train.add_argument("--e0", type=non_negative_int, help="initial partition e0 (default 1)")
+    train.add_argument("--n-hotspots", type=positive_int, help="hotspots / local nodes N")
     train.add_argument(
-        "--federation-seed", type=_non_negative_int, help="seed of the hotspot profiles (default 0)"
+        "--federation-seed", type=non_negative_int, help="seed of the hotspot profiles (default 0)"
     )
-    train.add_argument("--net-arch", type=_positive_int, nargs="+", metavar="UNITS", help="hidden layers")
+    train.add_argument("--net-arch", type=positive_int, nargs="+", metavar="UNITS", help="hidden layers")
     train.add_argument(
-        "--local-batch", type=_positive_int, nargs=2, metavar=("LOW", "HIGH"), help="B ~ U[LOW, HIGH]"
+        "--local-batch", type=positive_int, nargs=2, metavar=("LOW", "HIGH"), help="B ~ U[LOW, HIGH]"
     )
-    train.add_argument("--master-batch", type=_positive_int, help="b, traces per master step")
+    train.add_argument("--master-batch", type=positive_int, help="b, traces per master step")
     train.add_argument("--learning-rate", type=float, help="step size of master and nodes (Adam)")
     train.add_argument("--gamma", type=float, help="discount factor (default 0.99)")
-    train.add_argument("--checkpoint-every", type=_positive_int, help="epochs between checkpoints")
+    train.add_argument("--checkpoint-every", type=positive_int, help="epochs between checkpoints")
     train.add_argument(
         "--env",
         type=_env_pair,
@@ -468,12 +450,12 @@ def build_parser() -> argparse.ArgumentParser:
         "--budget", choices=list(BUDGETS), default="quick", help=f"(default quick). {budgets_help}"
     )
     run.add_argument(
-        "--seeds", type=_positive_int, help="seeds 0 .. N-1 per group (default: the budget's, paper 5)"
+        "--seeds", type=positive_int, help="seeds 0 .. N-1 per group (default: the budget's, paper 5)"
     )
     run.add_argument("--out", default="results", help="results folder (default results)")
     run.add_argument(
         "--workers",
-        type=_positive_int,
+        type=positive_int,
         default=1,
         help="parallel processes, one torch thread each (default 1)",
     )
@@ -498,7 +480,7 @@ def build_parser() -> argparse.ArgumentParser:
     plot.add_argument(
         "--format", default="png", choices=("png", "pdf", "svg"), help="file format (default png)"
     )
-    plot.add_argument("--dpi", type=_positive_int, default=120, help="resolution (default 120)")
+    plot.add_argument("--dpi", type=positive_int, default=120, help="resolution (default 120)")
     plot.add_argument(
         "--threshold-mode", choices=THRESHOLD_MODES, default="absolute", help="which variant of the results"
     )
@@ -526,8 +508,8 @@ def build_parser() -> argparse.ArgumentParser:
         sub.add_argument(
             "--budget", choices=list(BUDGETS), default="paper", help="without config.json: its env settings"
         )
-        sub.add_argument("--n-hotspots", type=_positive_int, help="without config.json: N")
-        sub.add_argument("--federation-seed", type=_non_negative_int, default=0, help="without config.json")
+        sub.add_argument("--n-hotspots", type=positive_int, help="without config.json: N")
+        sub.add_argument("--federation-seed", type=non_negative_int, default=0, help="without config.json")
         sub.add_argument(
             "--env",
             type=_env_pair,
@@ -536,17 +518,17 @@ def build_parser() -> argparse.ArgumentParser:
             help="without config.json: env setting",
         )
         sub.add_argument(
-            "--seed", type=_non_negative_int, default=0, help="seed of the environments (default 0)"
+            "--seed", type=non_negative_int, default=0, help="seed of the environments (default 0)"
         )
         if name == "evaluate":
             sub.add_argument(
-                "--runs", type=_positive_int, default=100, help="fresh environments per node (paper: 100)"
+                "--runs", type=positive_int, default=100, help="fresh environments per node (paper: 100)"
             )
             sub.add_argument("--references", action="store_true", help="also the reference policies (bounds)")
             sub.add_argument("--json", help="also write the numbers to this JSON file")
         else:
             sub.add_argument("--gif", required=True, help="output GIF")
-            sub.add_argument("--node", type=_non_negative_int, default=0, help="node / hotspot (default 0)")
+            sub.add_argument("--node", type=non_negative_int, default=0, help="node / hotspot (default 0)")
             sub.add_argument("--fps", type=float, default=4.0, help="frames per second (default 4)")
         sub.set_defaults(run=func)
 
@@ -558,16 +540,16 @@ def build_parser() -> argparse.ArgumentParser:
     )
     demo.add_argument("--out", default="out", help="output folder (default out)")
     demo.add_argument(
-        "--traces", type=_positive_int, default=1500, help="training budget in traces (default 1500)"
+        "--traces", type=positive_int, default=1500, help="training budget in traces (default 1500)"
     )
-    demo.add_argument("--seed", type=_non_negative_int, default=0, help="seed (default 0)")
-    demo.add_argument("--n-hotspots", type=_positive_int, default=5, help="hotspots N (default 5)")
+    demo.add_argument("--seed", type=non_negative_int, default=0, help="seed (default 0)")
+    demo.add_argument("--n-hotspots", type=positive_int, default=5, help="hotspots N (default 5)")
     demo.add_argument(
-        "--eval-runs", type=_positive_int, default=20, help="validation runs per node (default 20)"
+        "--eval-runs", type=positive_int, default=20, help="validation runs per node (default 20)"
     )
     demo.add_argument(
         "--net-arch",
-        type=_positive_int,
+        type=positive_int,
         nargs="+",
         metavar="UNITS",
         help="hidden layers (default 1024 512 256)",
