@@ -27,15 +27,6 @@ N_USERS, M, C = 5, 16, 8
 POLICY_KWARGS = {"phase_levels": C, "net_arch": [32, 32]}
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_torch_thread():
-    # Tiny tensors: one thread is faster, and much faster on a loaded machine.
-    threads = th.get_num_threads()
-    th.set_num_threads(1)
-    yield
-    th.set_num_threads(threads)
-
-
 def make_env() -> FlattenHybridAction:
     return FlattenHybridAction(gym.make("SAGIN-Hotspot-v0", n_users=N_USERS, n_elements=M, phase_levels=C))
 

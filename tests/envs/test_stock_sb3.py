@@ -18,7 +18,6 @@ from collections.abc import Callable
 import gymnasium as gym
 import numpy as np
 import pytest
-import torch
 from stable_baselines3 import A2C, PPO
 from stable_baselines3.common.env_util import make_vec_env
 
@@ -31,16 +30,6 @@ PPO_KWARGS = {"n_steps": 300, "batch_size": 60, "n_epochs": 20, "learning_rate":
 BUDGET = 20_000
 EVAL_EPISODES = 20
 EVAL_SEED = 10_000  # evaluation episodes use seeds outside training's
-
-
-@pytest.fixture(autouse=True)
-def one_torch_thread():
-    """One torch thread: the results are then the same on every machine (thread count changes float
-    summation order), and small MLPs run several times faster than with threads competing for cores."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
 
 
 def mean_rate(env: gym.Env, policy: Callable[[np.ndarray], object], episodes: int = EVAL_EPISODES) -> float:

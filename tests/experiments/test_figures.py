@@ -8,7 +8,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import torch as th
 from matplotlib.figure import Figure
 
 from sb3_fed.experiments import figures
@@ -31,13 +30,10 @@ from sb3_fed.experiments.runner import run_experiment
 @pytest.fixture(scope="module")
 def results(tmp_path_factory) -> Path:
     """The grid at the test budget: 2 seeds of training_comparison (median and worst run differ), 1 of the others."""
-    threads = th.get_num_threads()
-    th.set_num_threads(1)
     out = tmp_path_factory.mktemp("results")
     run_experiment("validation", "test", seeds=2, out=out, progress=False)  # runs training_comparison first
     for name in ("thresholds", "initial_partition", "system_model"):
         run_experiment(name, "test", seeds=1, out=out, progress=False)
-    th.set_num_threads(threads)
     return out
 
 

@@ -34,14 +34,6 @@ needs_local_learner = pytest.mark.skipif(
 )
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_thread():
-    threads = th.get_num_threads()
-    th.set_num_threads(1)
-    yield
-    th.set_num_threads(threads)
-
-
 def _spec(**changes) -> RunSpec:
     # test budget, 7-8 epochs, a checkpoint every 2 epochs
     method = changes.pop("method", "fedpg-ap")

@@ -6,7 +6,6 @@ import json
 import sys
 
 import pytest
-import torch as th
 from PIL import Image
 
 from sb3_fed import cli
@@ -14,14 +13,6 @@ from sb3_fed.cli import main
 from sb3_fed.experiments import runner
 from sb3_fed.experiments.figures import FIGURES
 from sb3_fed.experiments.grid import EXPERIMENTS
-
-
-@pytest.fixture(autouse=True, scope="module")
-def _one_thread():
-    threads = th.get_num_threads()
-    th.set_num_threads(1)
-    yield
-    th.set_num_threads(threads)
 
 
 @pytest.fixture(scope="module")

@@ -5,21 +5,12 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 import pytest
-import torch as th
 from toy_envs import ToyHybridEnv
 
 from sb3_fed import FedPG, IndependentSVRPG, NonFiniteGradientError
 from sb3_fed.rollout import make_vector_env
 
 TINY = dict(net_arch=[16, 16])
-
-
-@pytest.fixture(autouse=True, scope="module")
-def _one_thread():
-    threads = th.get_num_threads()
-    th.set_num_threads(1)
-    yield
-    th.set_num_threads(threads)
 
 
 def _make(**kwargs):

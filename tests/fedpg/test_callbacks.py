@@ -6,7 +6,6 @@ import os
 
 import gymnasium as gym
 import numpy as np
-import pytest
 import torch as th
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList, CheckpointCallback, EvalCallback
 from toy_envs import ToyHybridEnv
@@ -17,14 +16,6 @@ from sb3_fed.master import MasterStep
 from sb3_fed.personalization import PersonalizationResult
 
 TINY = dict(net_arch=[16, 16])
-
-
-@pytest.fixture(autouse=True, scope="module")
-def _one_thread():
-    threads = th.get_num_threads()
-    th.set_num_threads(1)
-    yield
-    th.set_num_threads(threads)
 
 
 def _model(**kwargs) -> FedPG:

@@ -25,15 +25,6 @@ from sb3_fed.estimators import (
 )
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_thread():
-    # Small tensors: one thread avoids oversubscription when tests run in parallel.
-    threads = th.get_num_threads()
-    th.set_num_threads(1)
-    yield
-    th.set_num_threads(threads)
-
-
 def _naive_rtg(rewards: np.ndarray, lengths: np.ndarray, gamma: float) -> np.ndarray:
     out = np.zeros_like(rewards)
     for i, length in enumerate(lengths):

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-import torch as th
 
 import sagin_envs
 from sagin_envs.baselines import AlignedHoverPolicy, RandomPolicy
@@ -12,14 +11,6 @@ from sb3_fed import FedPG
 from sb3_fed.evaluation import ValidationResult, model_policy, validate, validate_federation
 
 SMALL = {"n_users": 4, "n_elements": 8, "phase_levels": 4, "horizon": 6}
-
-
-@pytest.fixture(autouse=True, scope="module")
-def one_thread():
-    threads = th.get_num_threads()
-    th.set_num_threads(1)
-    yield
-    th.set_num_threads(threads)
 
 
 def test_summary_figures_follow_their_definitions():

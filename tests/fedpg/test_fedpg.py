@@ -24,14 +24,6 @@ from sb3_fed.fedpg.policies import FedPolicy, HybridMlpPolicy
 TINY = dict(net_arch=[16, 16])
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_thread():
-    threads = th.get_num_threads()
-    th.set_num_threads(1)
-    yield
-    th.set_num_threads(threads)
-
-
 def _toy_fedpg(cls=FedPG, n_nodes: int = 3, **kwargs) -> FederatedPolicyGradient:
     defaults = dict(local_batch=(4, 6), master_batch=3, policy_kwargs=TINY, seed=0)
     defaults.update(kwargs)

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-import torch as th
 
 sagin_envs = pytest.importorskip("sagin_envs")
 federation = pytest.importorskip("sagin_envs.federation")
@@ -16,14 +15,6 @@ SMALL = dict(n_users=4, n_elements=8, phase_levels=4, horizon=10)
 FAST = dict(
     local_batch=(12, 14), master_batch=6, learning_rate=3e-3, policy_kwargs=dict(net_arch=[32, 32]), seed=0
 )
-
-
-@pytest.fixture(autouse=True, scope="module")
-def _one_thread():
-    threads = th.get_num_threads()
-    th.set_num_threads(1)
-    yield
-    th.set_num_threads(threads)
 
 
 @pytest.fixture(scope="module")

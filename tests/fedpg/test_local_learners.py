@@ -27,14 +27,6 @@ TINY = dict(net_arch=[16, 16])
 PPO_FAST = dict(n_steps=32, batch_size=32, n_epochs=2)
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_thread():
-    threads = th.get_num_threads()
-    th.set_num_threads(1)
-    yield
-    th.set_num_threads(threads)
-
-
 def _ppo_fedpg(n_nodes: int = 3, **kwargs) -> FedPG:
     defaults = dict(
         n_nodes=n_nodes,

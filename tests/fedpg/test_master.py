@@ -20,14 +20,6 @@ from sb3_fed.master import (
 from sb3_fed.rollout import TraceBatch
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_thread():
-    threads = th.get_num_threads()
-    th.set_num_threads(1)
-    yield
-    th.set_num_threads(threads)
-
-
 @pytest.mark.parametrize("n_local,n_master", [(65, 32), (60, 32), (10, 4), (5, 20)])
 def test_inner_loop_length_has_mean_B_over_b(n_local, n_master):
     rng = np.random.default_rng(0)

@@ -25,14 +25,6 @@ from sb3_fed.personalization import (
 )
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_thread():
-    threads = th.get_num_threads()
-    th.set_num_threads(1)
-    yield
-    th.set_num_threads(threads)
-
-
 def _line_gradients(xs: list[float], dim: int = 3) -> th.Tensor:
     """Gradients on the first axis of R^dim, so d_{n,n'} = |x_n - x_n'| exactly."""
     grads = th.zeros(len(xs), dim)

@@ -21,14 +21,6 @@ from sb3_fed.rollout import (
 )
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_thread():
-    threads = th.get_num_threads()
-    th.set_num_threads(1)
-    yield
-    th.set_num_threads(threads)
-
-
 def _policy_for(env) -> FedPolicy:
     th.manual_seed(0)
     return FedPolicy(env.single_observation_space, env.single_action_space, lambda _: 1e-3, net_arch=[16])

@@ -14,14 +14,6 @@ from sb3_fed import FedCallback, FedPG, IndependentSVRPG
 TINY = dict(net_arch=[16, 16])
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_thread():
-    threads = th.get_num_threads()
-    th.set_num_threads(1)
-    yield
-    th.set_num_threads(threads)
-
-
 def _env():
     return [ToyHybridEnv] * 3
 
