@@ -14,6 +14,7 @@ All runs of one policy are played at once in the natively batched vector env.
 
 from __future__ import annotations
 
+import inspect
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -93,7 +94,8 @@ def validate(
     """Play ``n_runs`` fresh episodes at once and record the per-slot mean rates.
 
     :param policy: a batched policy, or a policy class built from the env
-        (``cls(env)``, e.g. a reference policy of :mod:`sagin_envs.baselines`)
+        (``cls(env)``, e.g. a reference policy of :mod:`sagin_envs.baselines`; a class that
+        takes a ``seed`` gets ``seed``, so random policies repeat too)
     :param make_vec_env: ``num_envs -> vector env`` of the hotspot to validate on, e.g.
         ``lambda b: federation.make_vec_env(n, b)``
     :param n_runs: independent runs (paper: 100), >= 2
@@ -102,7 +104,7 @@ def validate(
     if isinstance(n_runs, bool) or not isinstance(n_runs, int | np.integer) or n_runs < 2:
         raise ValueError(f"n_runs must be an integer >= 2, got {n_runs!r}")
     env = make_vec_env(int(n_runs))
-    act = policy(env) if isinstance(policy, type) else policy
+    act = _build_policy(policy, env, seed) if isinstance(policy, type) else policy
     obs, info = env.reset(seed=seed)
     rates = []
     while True:
@@ -112,6 +114,14 @@ def validate(
             break
     env.close()
     return ValidationResult(np.stack(rates, axis=1))
+
+
+def _build_policy(cls: type, env: Any, seed: int) -> BatchPolicy:
+    """``cls(env)``, seeded with the runs' seed when it takes one (e.g. the random policy),
+    so that a validation is repeatable for policies with randomness of their own."""
+    if "seed" in inspect.signature(cls).parameters:
+        return cls(env, seed=seed)
+    return cls(env)
 
 
 def validate_federation(

@@ -62,3 +62,9 @@ def test_n_runs_is_validated():
     fed = sagin_envs.make_federation(n_hotspots=1, seed=0, **SMALL)
     with pytest.raises(ValueError, match="n_runs"):
         validate(RandomPolicy, lambda b: fed.make_vec_env(0, b), n_runs=1)
+
+
+def test_policies_with_their_own_randomness_repeat():
+    fed = sagin_envs.make_federation(n_hotspots=1, seed=0, **SMALL)
+    runs = [validate(RandomPolicy, lambda b: fed.make_vec_env(0, b), n_runs=3, seed=5) for _ in range(2)]
+    np.testing.assert_array_equal(runs[0].rates_kbps, runs[1].rates_kbps)
