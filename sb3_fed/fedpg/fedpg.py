@@ -103,6 +103,7 @@ from sb3_fed.personalization import (
     make_personalization,
 )
 from sb3_fed.rollout import FederatedVecEnv, TraceBatch, policy_log_probs, sample_traces
+from sb3_fed.seeding import NODE_SEEDINGS, node_sample_seeds
 
 SelfFedPG = TypeVar("SelfFedPG", bound="FederatedPolicyGradient")
 
@@ -180,7 +181,9 @@ class FederatedPolicyGradient(OnPolicyAlgorithm):
       reset seed and a torch seed of every sampled batch, and M; sampling runs under
       ``torch.random.fork_rng`` seeded with that torch seed. The generator is saved, so a run is
       repeatable bit for bit on CPU and ``load()`` then ``learn(reset_num_timesteps=False)``
-      continues exactly.
+      continues exactly. ``node_seeding="per_node"`` seeds node n's batch of epoch c from
+      (seed, n, c) alone (:func:`sb3_fed.seeding.node_sample_seeds`), as a real federation must
+      (Flower, :mod:`sb3_fed.distributed.flower`); B, M and the master's batches stay on the generator.
     - Threads: ``torch.set_num_threads`` is left to the user. With small networks and a busy or
       small machine, ``th.set_num_threads(1)`` is much faster (measured: 2.2 s instead of 48 s
       for the same CartPole run on a loaded 2-core machine); larger networks on an idle machine
@@ -223,6 +226,10 @@ class FederatedPolicyGradient(OnPolicyAlgorithm):
     :param inner_loop: Inner-loop length convention: ``"scsg"`` (P(M = k) = (1 - p) p^k, k >= 0,
         p = B / (B + b), mean B / b) or ``"fedpg_br"`` (numpy's geometric with b / (B + b), mean 1 + B / b).
     :param aggregation: ``"mean"`` (paper) or an :class:`~sb3_fed.aggregation.AggregationStrategy`.
+    :param node_seeding: ``"sequential"`` (default): the seeds of every batch come from the model's
+        generator in a fixed order; ``"per_node"``: node n's batch of epoch c is seeded from
+        (seed, n, c) alone, the scheme of the Flower federation, which then matches this model exactly.
+        Native estimator only (local learners seed their own nodes).
     :param local_learner: None (the native GPOMDP estimator) or an SB3 ``OnPolicyAlgorithm`` subclass
         (PPO, A2C, sb3-contrib's TRPO, your own): each node then trains an instance of it on its env,
         one rollout (its ``n_steps``) and one ``train()`` per epoch, and its parameter change
@@ -285,6 +292,7 @@ class FederatedPolicyGradient(OnPolicyAlgorithm):
         iw_clip: float | None = 10.0,
         inner_loop: str = "scsg",
         aggregation: str | AggregationStrategy = "mean",
+        node_seeding: str = "sequential",
         local_learner: type[OnPolicyAlgorithm] | None = None,
         local_learner_kwargs: dict[str, Any] | None = None,
         server_learning_rate: float | Schedule | None = None,
@@ -321,6 +329,12 @@ class FederatedPolicyGradient(OnPolicyAlgorithm):
             raise ValueError(f"iw_clip must be None or a float >= 1, got {iw_clip!r}")
         if inner_loop not in INNER_LOOP_CONVENTIONS:
             raise ValueError(f"inner_loop must be one of {INNER_LOOP_CONVENTIONS}, got {inner_loop!r}")
+        if node_seeding not in NODE_SEEDINGS:
+            raise ValueError(f"node_seeding must be one of {NODE_SEEDINGS}, got {node_seeding!r}")
+        if node_seeding != "sequential" and local_learner is not None:
+            raise ValueError(
+                "node_seeding='per_node' applies to the native estimator only: local learners seed their own nodes"
+            )
         if max_episode_steps is not None:
             max_episode_steps = _positive_int(max_episode_steps, "max_episode_steps")
         if n_nodes is not None:
@@ -398,6 +412,7 @@ class FederatedPolicyGradient(OnPolicyAlgorithm):
         self.iw_clip = iw_clip
         self.inner_loop = inner_loop
         self.aggregation = aggregation
+        self.node_seeding = node_seeding
         self.local_learner = local_learner
         self.local_learner_kwargs = local_learner_kwargs
         self.server_learning_rate = server_learning_rate
@@ -413,6 +428,7 @@ class FederatedPolicyGradient(OnPolicyAlgorithm):
         self._n_epochs = 0
         self._partition: np.ndarray | None = None
         self._rng: np.random.Generator | None = None
+        self._node_seed: int | None = None
         self._master_batches = 0
         self._epoch_local_batch = 0
         self._callback: BaseCallback | None = None
@@ -437,6 +453,8 @@ class FederatedPolicyGradient(OnPolicyAlgorithm):
         BaseAlgorithm.set_random_seed(self, self.seed)
         if self._rng is None:
             self._rng = np.random.default_rng(self.seed)
+        if self.node_seeding == "per_node" and self._node_seed is None:
+            self._node_seed = int(self._rng.integers(0, 2**31 - 1)) if self.seed is None else int(self.seed)
         if self.n_nodes is None:
             raise ValueError("n_nodes: cannot build a FedPG model without an env or n_nodes")
 
@@ -688,13 +706,19 @@ class FederatedPolicyGradient(OnPolicyAlgorithm):
 
     def _sample_local(self, env: FederatedVecEnv, node: int, n_traces: int) -> TraceBatch:
         """Alg. 1 lines 9-10: tau_{n,i} ~ p(. | theta^R_n), i = 1..B."""
-        traces = self._sample(env.node_vec_env(node, n_traces), self.node_policies[node])
+        seeds = None
+        if self.node_seeding == "per_node":
+            assert self._node_seed is not None
+            seeds = node_sample_seeds(self._node_seed, node, self._n_epochs)
+        traces = self._sample(env.node_vec_env(node, n_traces), self.node_policies[node], seeds)
         self._update_trace_info(traces)
         return traces
 
-    def _sample(self, vec_env: Any, policy: FedPolicy) -> TraceBatch:
-        """Sample a batch with seeds drawn from the model's generator; count its traces and steps."""
-        env_seed, torch_seed = (int(s) for s in self._rng.integers(0, 2**31 - 1, size=2))
+    def _sample(self, vec_env: Any, policy: FedPolicy, seeds: tuple[int, int] | None = None) -> TraceBatch:
+        """Sample a batch with ``seeds`` (env, torch) or seeds drawn from the model's generator; count it."""
+        if seeds is None:
+            seeds = tuple(int(s) for s in self._rng.integers(0, 2**31 - 1, size=2))  # type: ignore[assignment]
+        env_seed, torch_seed = seeds
         devices = [self.device] if self.device.type == "cuda" else []
         with th.random.fork_rng(devices=devices):
             th.manual_seed(torch_seed)
@@ -738,6 +762,18 @@ class FederatedPolicyGradient(OnPolicyAlgorithm):
             gradients, losses = self._local_gradients(self._local_traces)
             if self.local_update:
                 self._local_update(gradients)
+        self._server_update(gradients, losses)
+
+    def _server_update(self, gradients: th.Tensor, losses: np.ndarray) -> None:
+        """
+        Alg. 1 lines 12-20, the satellite's part of an epoch: personalise, aggregate, run the master, log.
+
+        The Flower server (:mod:`sb3_fed.distributed.flower`) calls it with the gradients its
+        clients sent, so both run the same update.
+
+        :param gradients: mu_n of every node, shape (N, D) (after ``on_local_gradients``).
+        :param losses: The nodes' local losses, shape (N,).
+        """
         decision = self._personalize(gradients)
         mu = self._aggregate(gradients)
         if self._local_learners is not None:
