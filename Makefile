@@ -6,7 +6,7 @@ STAMP := $(VENV)/.installed
 # two pytest workers on two cores: one BLAS/OpenMP thread each, or they oversubscribe
 THREADS := OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 MKL_NUM_THREADS=1
 
-.PHONY: setup demo test test-slow lint format bench clean
+.PHONY: setup setup-scale demo test test-slow test-scale lint format bench clean
 
 setup: $(STAMP)
 
@@ -18,15 +18,27 @@ $(STAMP): pyproject.toml constraints.txt
 	$(PY) -m pip install --quiet -c constraints.txt -e ".[dev]"
 	touch $(STAMP)
 
+# the optional scale-out engines (Ray Tune, Flower): only `make test-scale` needs them
+SCALE_STAMP := $(VENV)/.installed-scale
+setup-scale: $(SCALE_STAMP)
+
+$(SCALE_STAMP): $(STAMP)
+	$(PY) -m pip install --quiet -c constraints.txt -e ".[dev,ray,flower]"
+	touch $(SCALE_STAMP)
+
 demo: setup
 	$(PY) -m sb3_fed.demo --out out
 
 test: setup
-	$(THREADS) $(PY) -m pytest -m "not slow" -n 2
+	$(THREADS) $(PY) -m pytest -m "not slow and not ray and not flower" -n 2
 
 # exit code 5 means "no tests collected", which is not a failure for an optional tier
 test-slow: setup
-	$(THREADS) $(PY) -m pytest -m slow -n 2 || [ $$? -eq 5 ]
+	$(THREADS) $(PY) -m pytest -m "slow and not ray and not flower" -n 2 || [ $$? -eq 5 ]
+
+# Ray and Flower start their own worker processes: one pytest process, telemetry off
+test-scale: setup-scale
+	FLWR_TELEMETRY_ENABLED=0 RAY_USAGE_STATS_ENABLED=0 $(THREADS) $(PY) -m pytest -m "ray or flower" || [ $$? -eq 5 ]
 
 lint: setup
 	$(VENV)/bin/ruff check .
