@@ -467,17 +467,26 @@ class Federation:
         num_envs = _check_int("num_envs", num_envs, 1)
         return SAGINVectorEnv(num_envs, profiles=[profile] * num_envs, **{**self.env_kwargs, **overrides})
 
+    def node_report(self, n: int) -> NodeStatistics:
+        """
+        Node ``n``'s report, computed from its own env alone, as a remote node (a Flower client) does.
+
+        :param n: the node's index
+        :return: the same report as ``node_statistics()[n]``
+        """
+        n = self._node(n)
+        if self._statistics is not None:
+            return self._statistics[n]
+        return collect_node_statistics(
+            self.make_vec_env(n, self.statistics_episodes),
+            self.statistics_episodes,
+            seed=_stream_seed(self.seed, _STATISTICS_STREAM, n),
+        )
+
     def node_statistics(self) -> list[NodeStatistics]:
         """Each node's report (computed once, seeded by ``seed`` and the node index)."""
         if self._statistics is None:
-            self._statistics = [
-                collect_node_statistics(
-                    self.make_vec_env(n, self.statistics_episodes),
-                    self.statistics_episodes,
-                    seed=_stream_seed(self.seed, _STATISTICS_STREAM, n),
-                )
-                for n in range(self.n_nodes)
-            ]
+            self._statistics = [self.node_report(n) for n in range(self.n_nodes)]
         return list(self._statistics)
 
     def virtual_profile_sampler(self) -> VirtualProfileSampler:

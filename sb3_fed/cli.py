@@ -5,7 +5,8 @@ Subcommands (``sagin-fed COMMAND --help`` for the options of each):
 - ``list``: the experiments, budgets and figures.
 - ``train``: one run from flags or a JSON/YAML config, into ``OUT/train/RUN_ID``.
 - ``run EXPERIMENT|all``: an experiment of the paper (:data:`~sb3_fed.experiments.grid.EXPERIMENTS`)
-  at a budget, in parallel processes; finished runs are skipped, unfinished ones resumed.
+  at a budget, in parallel processes (``--backend ray``: as Ray Tune trials, on this machine or a
+  Ray cluster); finished runs are skipped, unfinished ones resumed.
 - ``plot FIGURE|all``: a paper figure (:data:`~sb3_fed.experiments.figures.FIGURES`) from stored results.
 - ``evaluate MODEL``: validation of paper Sec. V.D of a saved model (each node's policy in fresh
   environments of its own hotspot), with the reference policies as bounds.
@@ -18,6 +19,7 @@ Exit status: 0 on success, 1 if runs failed (the others are done; rerun to resum
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import sys
@@ -170,27 +172,56 @@ def _print_results(name: str, results: Sequence[Any], out: str, threshold_mode: 
         print(f"{name}: {runs} -> {folder}")
 
 
+def _check_backend(args: argparse.Namespace) -> None:
+    """Refuse flags that do not fit ``--backend`` before any work starts."""
+    if args.backend != "ray" and args.address is not None:
+        raise CliError("--address is the Ray cluster to join: it needs --backend ray")
+    if args.backend == "ray" and args.workers is not None:
+        raise CliError(
+            "--workers applies to --backend local; with --backend ray every run is a trial of 1 CPU and Ray "
+            "runs as many at once as it has CPUs (for fewer: `ray start --head --num-cpus N`, then "
+            "--backend ray --address auto)"
+        )
+
+
+def _enter_ray(stack: contextlib.ExitStack, args: argparse.Namespace) -> None:
+    """One Ray session for every experiment of the command (``run all`` connects once)."""
+    from sb3_fed.distributed.ray_tune import RayUnavailable, ray_session
+
+    try:
+        stack.enter_context(ray_session(args.address, log_to_driver=not args.no_progress))
+    except RayUnavailable as error:
+        raise CliError(str(error)) from None
+    except ConnectionError as error:  # no Ray cluster at --address
+        raise CliError(f"cannot join the Ray cluster at --address {args.address}: {error}") from None
+
+
 def _cmd_run(args: argparse.Namespace) -> int:
     import torch
 
     from sb3_fed.experiments.runner import run_all, run_experiment
 
     torch.set_num_threads(1)
-    seeds = args.seeds
     common = dict(
         budget=args.budget,
-        seeds=seeds,
+        seeds=args.seeds,
         out=args.out,
-        workers=args.workers,
+        workers=args.workers or 1,
         threshold_mode=args.threshold_mode,
         progress=not args.no_progress,
+        backend=args.backend,
+        address=args.address,
     )
-    if args.experiment == "all":
-        for name, results in run_all(**common).items():
-            _print_results(name, results, args.out, args.threshold_mode)
-    else:
-        results = run_experiment(args.experiment, **common)
-        _print_results(args.experiment, results, args.out, args.threshold_mode)
+    _check_backend(args)
+    with contextlib.ExitStack() as stack:
+        if args.backend == "ray":
+            _enter_ray(stack, args)
+        if args.experiment == "all":
+            for name, results in run_all(**common).items():
+                _print_results(name, results, args.out, args.threshold_mode)
+        else:
+            results = run_experiment(args.experiment, **common)
+            _print_results(args.experiment, results, args.out, args.threshold_mode)
     print(f"results in {args.out}; plot with `{PROG} plot FIGURE --results {args.out}`")
     return 0
 
@@ -346,6 +377,7 @@ def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``sagin-fed``."""
     from sb3_fed.experiments.figures import FIGURES
     from sb3_fed.experiments.grid import BUDGETS, EXPERIMENTS, METHODS, THRESHOLD_MODES
+    from sb3_fed.experiments.runner import BACKENDS
 
     formatter = argparse.RawDescriptionHelpFormatter
     parser = argparse.ArgumentParser(
@@ -355,6 +387,7 @@ def build_parser() -> argparse.ArgumentParser:
         "reproduce the paper's experiments (Sec. V) and figures, evaluate and render models.",
         epilog="examples:\n"
         f"  {PROG} run all --budget quick --out results --workers 2\n"
+        f"  {PROG} run thresholds --budget quick --backend ray [--address auto]\n"
         f"  {PROG} plot all --results results\n"
         f"  {PROG} train --method fedpg-ap --budget quick --seed 0 --out results\n"
         f"  {PROG} evaluate results/training_comparison/fedpg-ap_seed0 --references\n"
@@ -436,7 +469,9 @@ def build_parser() -> argparse.ArgumentParser:
         "unfinished ones resume from their last checkpoint and end exactly as an uninterrupted run; "
         "a folder of another config version, budget or threshold mode is refused. 'validation' "
         "first runs training_comparison, then validates its median runs; 'system_model' computes "
-        "env statistics.\n\nexperiments:\n"
+        "env statistics. --backend ray runs the training runs as Ray Tune trials (on this machine, or a "
+        "cluster with --address); validation and system-model statistics stay in this process."
+        "\n\nexperiments:\n"
         + "\n".join(f"  {n:<20} {', '.join(e.figures):<22} {e.title}" for n, e in EXPERIMENTS.items())
         + "\n  all                  every experiment",
     )
@@ -456,8 +491,24 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument(
         "--workers",
         type=positive_int,
-        default=1,
-        help="parallel processes, one torch thread each (default 1)",
+        help="--backend local: parallel processes, one torch thread each (default 1); "
+        "not with --backend ray (Ray runs as many trials at once as it has CPUs)",
+    )
+    run.add_argument(
+        "--backend",
+        choices=BACKENDS,
+        default="local",
+        help="local (default): the runs in this process, or in --workers processes, no services; "
+        "ray: one Ray Tune trial per run, 1 CPU and one torch thread each, checkpoints reported to Tune, "
+        'an errored sweep restored by rerunning the command (needs pip install -e ".[ray]"; '
+        "docs/distributed/ray.md). Same results folder and numbers either way",
+    )
+    run.add_argument(
+        "--address",
+        metavar="ADDR",
+        help="--backend ray: the Ray cluster to join: auto (the one `ray start` runs on this machine) or "
+        "HEAD:6379; default: start a local Ray on all cores for this command. On a cluster, --out "
+        "must be a folder shared by every node at the same path",
     )
     run.add_argument("--threshold-mode", choices=THRESHOLD_MODES, default="absolute", help=threshold_help)
     run.add_argument("--no-progress", action="store_true", help="no progress bars")

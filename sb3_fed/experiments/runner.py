@@ -8,6 +8,7 @@ Results layout (``DIR`` is ``--out``)::
     DIR/EXPERIMENT/RUN_ID/checkpoint.zip  the latest checkpoint (only while the run is unfinished)
     DIR/EXPERIMENT/RUN_ID/model.zip     the final model (``FedPG.load`` / ``IndependentSVRPG.load``)
     DIR/EXPERIMENT/RUN_ID/DONE          written last: the run's summary (JSON)
+    DIR/EXPERIMENT/.ray/tune/           Ray Tune's own state (``--backend ray`` only; nothing reads it)
 
 ``EXPERIMENT`` is the experiment's name, or ``NAME-relative`` for relative thresholds;
 ``RUN_ID`` is ``GROUP_seedS`` (e.g. ``fedpg-ap_seed0``, ``t2.5-3.0_seed3``, ``e0-2_seed1``).
@@ -31,7 +32,8 @@ How a run proceeds (:func:`run_one`):
 - Every file is written with :func:`sagin_envs.files.atomic_path` (temp file, then rename).
 
 :func:`run_experiment` runs an experiment's runs, with ``workers > 1`` in a process pool
-(``spawn`` context, one torch thread per worker), and then, for ``validation``, the validation of
+(``spawn`` context, one torch thread per worker) or, with ``backend="ray"``, as Ray Tune trials
+(:mod:`sb3_fed.distributed.ray_tune`, the same :func:`run_one` in each), and then, for ``validation``, the validation of
 :mod:`sb3_fed.experiments.validation`; ``system_model`` computes its env statistics.
 
 Fault injection (tests only): with ``SB3_FED_INJECT_FAULT=K`` a run raises
@@ -87,6 +89,9 @@ MANIFEST_FILE = "experiment.json"
 #: metrics columns that depend on the wall clock (left out of exact comparisons)
 WALL_CLOCK_COLUMNS = ("wall_time_s",)
 FAULT_ENV = "SB3_FED_INJECT_FAULT"
+#: where the runs of an experiment train: ``local`` (this process or a process pool) or ``ray``
+#: (Ray Tune trials, :mod:`sb3_fed.distributed.ray_tune`, needs the ``[ray]`` extra)
+BACKENDS = ("local", "ray")
 _PREFIXES = ("rollout/", "train/", "fed/", "time/")
 _SKIPPED_KEYS = ("time/epochs",)
 
@@ -478,6 +483,8 @@ class RunRecorder(FedCallback):
     :param wall_offset: wall time of those epochs, in seconds
     :param progress: a tqdm bar to update with the traces (or None)
     :param stop_at_checkpoint: end ``learn()`` after each checkpoint (training goes on in a new call)
+    :param on_checkpoint: called with the epoch's metrics row right after each checkpoint is written
+        (``checkpoint.zip`` and ``metrics.csv`` on disk), e.g. to report it to Ray Tune
     """
 
     def __init__(
@@ -489,6 +496,7 @@ class RunRecorder(FedCallback):
         wall_offset: float = 0.0,
         progress: Any = None,
         stop_at_checkpoint: bool = False,
+        on_checkpoint: Callable[[dict[str, Any]], None] | None = None,
     ) -> None:
         super().__init__()
         self.run_dir = run_dir
@@ -498,6 +506,7 @@ class RunRecorder(FedCallback):
         self.wall_offset = wall_offset
         self.progress = progress
         self.stop_at_checkpoint = stop_at_checkpoint
+        self.on_checkpoint = on_checkpoint
         self._start = time.perf_counter()
         self._pending = False
         self._fault = _fault_epoch()
@@ -525,6 +534,8 @@ class RunRecorder(FedCallback):
         checkpoint = epoch % self.checkpoint_every == 0
         if checkpoint:
             save_model(self.model, self.run_dir / CHECKPOINT_FILE)
+            if self.on_checkpoint is not None:  # before the fault injection: a crash keeps its checkpoint
+                self.on_checkpoint(dict(self.rows[-1]))
         if self.progress is not None:
             self.progress.update(int(self.rows[-1]["traces"]) - self.progress.n)
         fault_epoch, mode = self._fault
@@ -552,6 +563,7 @@ def run_one(
     progress: bool = False,
     verbose: int = 0,
     callbacks: Sequence[Any] = (),
+    on_checkpoint: Callable[[dict[str, Any]], None] | None = None,
 ) -> RunResult:
     """Train one run into ``run_dir``: skip it if finished, resume it if started, else start it.
 
@@ -560,6 +572,8 @@ def run_one(
     :param progress: show a progress bar in traces
     :param verbose: the model's verbosity (1: SB3's log table every epoch)
     :param callbacks: extra callbacks for ``learn()`` (e.g. SB3 or FedCallbacks of a notebook)
+    :param on_checkpoint: called with the epoch's metrics row after each checkpoint
+        (see :class:`RunRecorder`; the Ray backend reports it to Tune)
     :return: what was done
     :raises ResultsMismatchError: if the folder holds another config's results
     """
@@ -582,7 +596,14 @@ def run_one(
     # learn() per checkpoint interval: a resumed run then makes the very calls an uninterrupted one does.
     chunked = spec.uses_local_learner
     recorder = RunRecorder(
-        run_dir, n_nodes, spec.checkpoint_every, rows, wall_offset, bar, stop_at_checkpoint=chunked
+        run_dir,
+        n_nodes,
+        spec.checkpoint_every,
+        rows,
+        wall_offset,
+        bar,
+        stop_at_checkpoint=chunked,
+        on_checkpoint=on_checkpoint,
     )
     try:
         reset = status != "resumed"
@@ -821,6 +842,8 @@ def run_experiment(
     workers: int = 1,
     threshold_mode: str = "absolute",
     progress: bool = True,
+    backend: str = "local",
+    address: str | None = None,
 ) -> list[RunResult]:
     """Run one experiment of :data:`~sb3_fed.experiments.grid.EXPERIMENTS` into ``out``.
 
@@ -832,13 +855,19 @@ def run_experiment(
     :param budget: ``"paper"``, ``"quick"`` or ``"test"``
     :param seeds: number of seeds (or the seeds); default: the budget's
     :param out: the results folder
-    :param workers: parallel processes
+    :param workers: parallel processes (``backend="local"`` only)
     :param threshold_mode: ``"absolute"`` (paper) or ``"relative"`` thresholds
     :param progress: progress bars
+    :param backend: ``"local"`` (this process, or ``workers`` processes) or ``"ray"`` (one Ray Tune
+        trial per run, :func:`~sb3_fed.distributed.ray_tune.run_specs_ray`; the validation and
+        the system model stay in this process)
+    :param address: with ``backend="ray"``: the Ray cluster to join (``"auto"``), None for a local Ray
     :return: the runs' results (empty for ``system_model``)
     :raises ResultsMismatchError: if ``out`` holds results of another config
     :raises RunFailedError: if runs failed (the others are done)
     """
+    if backend not in BACKENDS:
+        raise ValueError(f"unknown backend {backend!r}; valid backends: {', '.join(BACKENDS)}")
     experiment = get_experiment(experiment)
     budget = get_budget(budget)
     exp_dir = experiment_dir(out, experiment, threshold_mode)
@@ -852,12 +881,19 @@ def run_experiment(
         from sb3_fed.experiments.validation import run_validation
 
         assert experiment.source is not None
-        results = run_experiment(experiment.source, budget, seeds, out, workers, threshold_mode, progress)
+        results = run_experiment(
+            experiment.source, budget, seeds, out, workers, threshold_mode, progress, backend, address
+        )
         check_manifest(exp_dir, experiment.manifest(budget, threshold_mode))
         run_validation(out, budget, threshold_mode, progress=progress)
         return results
     check_manifest(exp_dir, experiment.manifest(budget, threshold_mode))
-    return run_specs(experiment.runs(budget, seeds, threshold_mode), exp_dir, workers, progress)
+    specs = experiment.runs(budget, seeds, threshold_mode)
+    if backend == "ray":  # imported here: the local runner never imports Ray
+        from sb3_fed.distributed.ray_tune import run_specs_ray
+
+        return run_specs_ray(specs, exp_dir, address=address, progress=progress)
+    return run_specs(specs, exp_dir, workers, progress)
 
 
 def run_all(
@@ -868,10 +904,15 @@ def run_all(
     threshold_mode: str = "absolute",
     progress: bool = True,
     experiments: Iterable[str] | None = None,
+    backend: str = "local",
+    address: str | None = None,
 ) -> dict[str, list[RunResult]]:
     """Every experiment (the whole grid); one failing experiment does not stop the others.
 
     ``local_learners`` is left out (with a warning) while ``FedPG(local_learner=...)`` is missing.
+    ``backend`` and ``address`` are :func:`run_experiment`'s; with ``backend="ray"`` every
+    experiment connects to Ray anew unless Ray is initialised already (the CLI keeps one
+    :func:`~sb3_fed.distributed.ray_tune.ray_session` open for all of them).
 
     :raises RunFailedError: at the end, listing the experiments that failed
     """
@@ -889,7 +930,9 @@ def run_all(
             )
             continue
         try:
-            done[name] = run_experiment(name, budget, seeds, out, workers, threshold_mode, progress)
+            done[name] = run_experiment(
+                name, budget, seeds, out, workers, threshold_mode, progress, backend, address
+            )
         except (RunFailedError, ResultsMismatchError) as error:
             errors.append(f"{name}: {error}")
     if errors:
@@ -967,6 +1010,7 @@ def load_runs(
 
 
 __all__ = [
+    "BACKENDS",
     "CHECKPOINT_FILE",
     "CONFIG_FILE",
     "DONE_FILE",

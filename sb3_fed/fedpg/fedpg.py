@@ -53,7 +53,7 @@ import copy
 import io
 import pathlib
 import warnings
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any, ClassVar, TypeVar
 
 import numpy as np
@@ -764,22 +764,27 @@ class FederatedPolicyGradient(OnPolicyAlgorithm):
                 self._local_update(gradients)
         self._server_update(gradients, losses)
 
-    def _server_update(self, gradients: th.Tensor, losses: np.ndarray) -> None:
+    def _server_update(
+        self, gradients: th.Tensor, losses: np.ndarray, nodes: Sequence[int] | None = None
+    ) -> None:
         """
         Alg. 1 lines 12-20, the satellite's part of an epoch: personalise, aggregate, run the master, log.
 
         The Flower server (:mod:`sb3_fed.distributed.flower`) calls it with the gradients its
         clients sent, so both run the same update.
 
-        :param gradients: mu_n of every node, shape (N, D) (after ``on_local_gradients``).
-        :param losses: The nodes' local losses, shape (N,).
+        :param gradients: mu_n of the nodes in ``nodes``, shape (len(nodes), D) (after ``on_local_gradients``).
+        :param losses: Their local losses, shape (len(nodes),).
+        :param nodes: The nodes the rows belong to, ascending (default: all N). A node left out
+            (a Flower client that did not reply) takes no part in this epoch's personalisation,
+            aggregation and means, and keeps its partition.
         """
-        decision = self._personalize(gradients)
+        decision = self._personalize(gradients, nodes)
         mu = self._aggregate(gradients)
         if self._local_learners is not None:
             mu = self._local_learners.full_vector(mu)  # zero on the local (never aggregated) parameters
         steps = self._master_inner_loop(mu)
-        self._end_epoch(losses, decision, steps)
+        self._end_epoch(losses, decision, steps, nodes)
 
     def _update_learning_rates(self) -> None:
         self._update_learning_rate(self.policy.optimizer)
@@ -821,22 +826,28 @@ class FederatedPolicyGradient(OnPolicyAlgorithm):
         return self._report_local_gradients(gradients, losses, self._learner_rewards, self._learner_episodes)
 
     def _report_local_gradients(
-        self, gradients: list[th.Tensor], losses: list[float], total_rewards: np.ndarray, n_traces: int
+        self,
+        gradients: list[th.Tensor],
+        losses: list[float],
+        total_rewards: np.ndarray,
+        n_traces: int,
+        nodes: Sequence[int] | None = None,
     ) -> tuple[th.Tensor, np.ndarray]:
-        """Call the ``on_local_gradients`` hook and keep what the epoch's log needs."""
+        """Call the ``on_local_gradients`` hook and keep what the epoch's log needs (rows: ``nodes``, default all)."""
+        nodes = range(self.n_nodes) if nodes is None else nodes
         data = LocalGradientsData(
             epoch=self._n_epochs,
             gradients=th.stack(gradients),
             losses=np.asarray(losses),
             total_rewards=total_rewards,
             n_traces=n_traces,
-            partition=self._partition.copy(),
+            partition=self._partition[list(nodes)].copy(),
             parameter_names=list(self._param_names),
         )
         dispatch(self._callback, "on_local_gradients", data)
-        for node in range(self.n_nodes):
+        for row, node in enumerate(nodes):
             check_finite(
-                data.gradients[node],
+                data.gradients[row],
                 f"node {node}, stage 'local gradients after callbacks' (epoch {self._n_epochs})",
             )
         self._epoch_total_rewards = data.total_rewards
@@ -853,12 +864,24 @@ class FederatedPolicyGradient(OnPolicyAlgorithm):
             policy.optimizer.step()
             policy.optimizer.zero_grad(set_to_none=True)
 
-    def _personalize(self, gradients: th.Tensor) -> PersonalizationResult:
-        """Alg. 1 line 12 / Alg. 2: e_n^(c) = clip(e0 + Delta e_n^(c), 0, Z - 1), used from the next epoch."""
+    def _personalize(self, gradients: th.Tensor, nodes: Sequence[int] | None = None) -> PersonalizationResult:
+        """
+        Alg. 1 line 12 / Alg. 2: e_n^(c) = clip(e0 + Delta e_n^(c), 0, Z - 1), used from the next epoch.
+
+        With ``nodes`` (rows of ``gradients``) the rule runs over those nodes only and the others keep
+        their partition; ``decision.partition`` is then every node's, the other fields by row.
+        """
         decision = self.personalization_strategy(gradients)
         dispatch(self._callback, "on_personalization", decision)
-        partition = np.asarray(decision.partition, dtype=np.int64).reshape(self.n_nodes)
-        self._partition = np.clip(partition, 0, self._n_layers - 1)
+        partition = np.asarray(decision.partition, dtype=np.int64).reshape(-1)
+        if nodes is None:
+            self._partition = np.clip(partition.reshape(self.n_nodes), 0, self._n_layers - 1)
+        else:
+            nodes = list(nodes)
+            if partition.size != len(nodes):
+                partition = partition[nodes]  # a rule that answers for all N nodes (e.g. "none")
+            self._partition = self._partition.copy()
+            self._partition[nodes] = np.clip(partition, 0, self._n_layers - 1)
         decision.partition = self._partition.copy()
         return decision
 
@@ -900,14 +923,19 @@ class FederatedPolicyGradient(OnPolicyAlgorithm):
     # --- logging --------------------------------------------------------------------------
 
     def _end_epoch(
-        self, losses: np.ndarray, decision: PersonalizationResult | None, steps: list[MasterStep]
+        self,
+        losses: np.ndarray,
+        decision: PersonalizationResult | None,
+        steps: list[MasterStep],
+        nodes: Sequence[int] | None = None,
     ) -> None:
-        """Record the epoch's metrics and call the ``on_epoch_end`` hook."""
+        """Record the epoch's metrics and call the ``on_epoch_end`` hook (per-node rows: ``nodes``, default all)."""
+        nodes = list(range(self.n_nodes)) if nodes is None else list(nodes)
         self._n_updates += len(steps)
         metrics: dict[str, Any] = {}
         rewards = self._epoch_total_rewards
         metrics["rollout/total_reward"] = float(np.mean(rewards))
-        for node, value in enumerate(rewards):
+        for node, value in zip(nodes, rewards):
             metrics[f"rollout/total_reward_node_{node}"] = float(value)
         metrics["train/local_loss"] = float(np.mean(losses))
         sampled = [step for step in steps if step.sampled]
@@ -918,9 +946,10 @@ class FederatedPolicyGradient(OnPolicyAlgorithm):
         metrics["train/n_updates"] = self._n_updates
         if decision is not None:
             metrics["fed/grad_distance_mean"] = decision.mean_distance
-            metrics["fed/median_node"] = decision.median_node
+            metrics["fed/median_node"] = nodes[decision.median_node]
+            for row, node in enumerate(nodes):
+                metrics[f"fed/distance_to_median_node_{node}"] = float(decision.distance_to_median[row])
             for node in range(self.n_nodes):
-                metrics[f"fed/distance_to_median_node_{node}"] = float(decision.distance_to_median[node])
                 metrics[f"fed/partition_node_{node}"] = int(decision.partition[node])
             if decision.thresholds is not None:
                 metrics["fed/threshold_close"], metrics["fed/threshold_far"] = decision.thresholds

@@ -305,3 +305,13 @@ def test_federation_can_be_built_directly():
     assert fed.make_env(0).unwrapped.profile.center == (100.0, 0.0)
     with pytest.raises(ValueError, match="profiles"):
         Federation(profiles=[])
+
+
+def test_node_report_is_what_node_statistics_holds_and_needs_only_that_node():
+    fresh = make_federation(n_hotspots=3, seed=4, statistics_episodes=3)
+    reports = [fresh.node_report(n) for n in range(3)]  # each from its own env alone
+    assert fresh._statistics is None
+    assert reports == make_federation(n_hotspots=3, seed=4, statistics_episodes=3).node_statistics()
+    assert reports[0] != reports[1]
+    with pytest.raises(ValueError, match=r"node index in \[0, 2\]"):
+        fresh.node_report(3)

@@ -13,6 +13,7 @@ import json
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -25,6 +26,8 @@ from jupyter_client.manager import KernelManager  # noqa: E402
 
 TUTORIALS = Path(__file__).resolve().parents[2] / "tutorials"
 NOTEBOOKS = sorted(TUTORIALS.glob("*.ipynb"))
+#: notebooks that need the scale-out extras: run by `make test-scale` (markers ray, flower), not `make test-slow`
+SCALE_OUT = {"07_scaling_out"}
 KERNEL_NAME = "sb3-fed-tutorials"
 #: seconds per cell; a notebook should take well under 2 minutes at the quick budget on 2 cores
 CELL_TIMEOUT = 300
@@ -57,8 +60,18 @@ def test_notebook_is_stored_without_outputs(path: Path) -> None:
             )
 
 
+def _runnable(path: Path) -> Any:
+    if path.stem in SCALE_OUT:
+        return pytest.param(path, marks=[pytest.mark.ray, pytest.mark.flower], id=path.stem)
+    return pytest.param(path, id=path.stem)
+
+
+def test_scale_out_notebooks_exist() -> None:
+    assert SCALE_OUT <= {p.stem for p in NOTEBOOKS}
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.stem for p in NOTEBOOKS])
+@pytest.mark.parametrize("path", [_runnable(p) for p in NOTEBOOKS])
 def test_notebook_runs_at_quick_budget(
     path: Path, kernel_dir: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
@@ -67,6 +80,8 @@ def test_notebook_runs_at_quick_budget(
     monkeypatch.delenv("MPLBACKEND", raising=False)
     for variable in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
         monkeypatch.setenv(variable, "1")
+    monkeypatch.setenv("FLWR_TELEMETRY_ENABLED", "0")
+    monkeypatch.setenv("RAY_USAGE_STATS_ENABLED", "0")
     monkeypatch.chdir(tmp_path)
 
     notebook = nbformat.read(path, as_version=4)

@@ -1,0 +1,328 @@
+"""The UAV node as a Flower ``ClientApp``: Alg. 1 lines 4-11 and its local update, on its own env.
+
+A SuperNode with ``partition-id`` n runs node n. It builds its hotspot from the run config
+(the same ``make_run_federation(spec)`` as the in-process run, so node n is the same hotspot),
+and keeps its personalised policy and its optimizer in ``context.state`` between rounds:
+
+- ``query.join``: compute its :class:`~sagin_envs.federation.NodeStatistics` (the very
+  episodes ``Federation.node_statistics()`` simulates for node n) and reply with them.
+- ``train``: on its first round, start its policy as a copy of the global one it receives (the
+  initial global policy) with a fresh optimizer; then compose (own layers z < e_n, global ones otherwise), sample B traces seeded by
+  :func:`~sb3_fed.seeding.node_sample_seeds` ``(seed, n, round)``, compute mu_n (GPOMDP),
+  step its local layers z < e_n along mu_n, save its state, reply with mu_n, the loss and the
+  traces' returns and lengths.
+
+Nothing the server does not send is assumed: the partition, B, the round, the seed, the learning
+rate and the estimator's settings come with every message, from the server's model.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import torch as th
+from flwr.app import ArrayRecord, ConfigRecord, Context, Message, MetricRecord, RecordDict
+from flwr.clientapp import ClientApp
+from stable_baselines3.common.utils import update_learning_rate
+
+from sagin_envs.federation import NodeStatistics
+from sb3_fed.distributed.flower.config import FlowerSettings
+from sb3_fed.distributed.flower.records import (
+    optimizer_to_records,
+    record_to_state_dict,
+    records_to_optimizer_state,
+    state_dict_to_record,
+    statistics_to_record,
+    tensor_to_record,
+)
+from sb3_fed.estimators import check_finite, flat_grad, gpomdp_surrogate, gpomdp_weights, set_flat_grad
+from sb3_fed.experiments.runner import make_run_federation
+from sb3_fed.fedpg.policies import FedPolicy, policy_aliases
+from sb3_fed.personalization import compose_, layer_index
+from sb3_fed.rollout import TraceBatch, policy_log_probs, sample_traces
+from sb3_fed.seeding import node_sample_seeds
+
+#: Message types (``query.join`` is the join round, ``train`` one epoch).
+JOIN, TRAIN = "query.join", "train"
+#: ``context.state`` keys of the node's own policy and optimizer.
+STATE_POLICY, STATE_OPTIMIZER, STATE_OPTIMIZER_GROUPS = (
+    "node.policy",
+    "node.optimizer",
+    "node.optimizer.groups",
+)
+#: The policy every GPOMDP method of the experiment grid uses (``build_model``).
+POLICY = "HybridMlpPolicy"
+
+
+class DroppedOut(RuntimeError):
+    """Raised by a client told to fail in a round (``drop-out``, tests only)."""
+
+
+@dataclass(frozen=True)
+class Estimator:
+    """
+    The settings of mu_n and of the local update, as the server's model has them.
+
+    :param gamma: Discount of the reward-to-go.
+    :param normalize_advantage: Per-trajectory normalisation of the reward-to-go.
+    :param advantage_eps: Added to its std.
+    :param max_episode_steps: Cap on a trace's length, or None.
+    :param local_update: Whether the node steps its local layers along mu_n.
+    """
+
+    gamma: float
+    normalize_advantage: bool
+    advantage_eps: float
+    max_episode_steps: int | None
+    local_update: bool
+
+    def to_config(self) -> dict[str, Any]:
+        """:return: ConfigRecord values (``max-episode-steps`` 0 for None)."""
+        return {
+            "gamma": float(self.gamma),
+            "normalize-advantage": bool(self.normalize_advantage),
+            "advantage-eps": float(self.advantage_eps),
+            "max-episode-steps": int(self.max_episode_steps or 0),
+            "local-update": bool(self.local_update),
+        }
+
+    @classmethod
+    def from_config(cls, config: Mapping[str, Any]) -> Estimator:
+        """:param config: What :meth:`to_config` wrote. :return: The settings."""
+        steps = int(config["max-episode-steps"])
+        return cls(
+            gamma=float(config["gamma"]),
+            normalize_advantage=bool(config["normalize-advantage"]),
+            advantage_eps=float(config["advantage-eps"]),
+            max_episode_steps=steps if steps > 0 else None,
+            local_update=bool(config["local-update"]),
+        )
+
+
+class UAVNode:
+    """
+    Node n of a run: its hotspot, its policy's architecture and its report.
+
+    :param settings: The run's settings (the spec names the federation and the network).
+    :param partition_id: n, in [0, N - 1].
+    """
+
+    def __init__(self, settings: FlowerSettings, partition_id: int):
+        if not 0 <= partition_id < settings.n_nodes:
+            raise ValueError(
+                f"partition-id {partition_id} is outside [0, {settings.n_nodes - 1}] for a run of "
+                f"{settings.n_nodes} nodes (n_hotspots)"
+            )
+        self.settings = settings
+        self.partition_id = partition_id
+        # Every node builds the same federation from the run's seed and uses only its own hotspot
+        self.federation = make_run_federation(settings.spec)
+        single = self.federation.make_env(partition_id)
+        self.observation_space, self.action_space = single.observation_space, single.action_space
+        single.close()
+
+    def make_policy(self, learning_rate: float) -> FedPolicy:
+        """A policy of the run's architecture (as ``build_model`` makes it), on the CPU."""
+        policy_class = policy_aliases[POLICY]
+        policy = policy_class(
+            self.observation_space,
+            self.action_space,
+            lambda _: learning_rate,
+            net_arch=list(self.settings.spec.net_arch),
+        )
+        return policy.to("cpu")  # type: ignore[return-value]
+
+    def statistics(self) -> NodeStatistics:
+        """The node's report: the episodes ``Federation.node_statistics()`` runs for this node."""
+        return self.federation.node_report(self.partition_id)
+
+    def sample(
+        self, policy: FedPolicy, n_traces: int, round_: int, seed: int, estimator: Estimator
+    ) -> TraceBatch:
+        """Alg. 1 lines 9-10 with the seeds FedPG(node_seeding="per_node") gives node n in epoch ``round_``."""
+        env_seed, torch_seed = node_sample_seeds(seed, self.partition_id, round_)
+        vec_env = self.federation.make_vec_env(self.partition_id, n_traces)
+        try:
+            with th.random.fork_rng(devices=[]):
+                th.manual_seed(torch_seed)
+                return sample_traces(
+                    vec_env, policy, seed=env_seed, max_steps=estimator.max_episode_steps, device="cpu"
+                )
+        finally:
+            vec_env.close()
+
+
+def _restore(node: UAVNode, context: Context, global_state: Mapping[str, th.Tensor], lr: float) -> FedPolicy:
+    """The node's policy and optimizer from ``context.state`` (a copy of the global policy the first time)."""
+    policy = node.make_policy(lr)
+    state = context.state
+    if STATE_POLICY in state.array_records:
+        policy.load_state_dict(record_to_state_dict(state.array_records[STATE_POLICY]))
+        policy.optimizer.load_state_dict(
+            records_to_optimizer_state(
+                state.array_records[STATE_OPTIMIZER], state.config_records[STATE_OPTIMIZER_GROUPS]
+            )
+        )
+    else:
+        policy.load_state_dict(global_state)
+    return policy
+
+
+def _save(policy: FedPolicy, context: Context) -> None:
+    tensors, groups = optimizer_to_records(policy.optimizer)
+    context.state[STATE_POLICY] = state_dict_to_record(policy.state_dict())
+    context.state[STATE_OPTIMIZER] = tensors
+    context.state[STATE_OPTIMIZER_GROUPS] = groups
+
+
+def _gpomdp_loss(policy: FedPolicy, traces: TraceBatch, estimator: Estimator) -> th.Tensor:
+    """FedPG._gpomdp_loss: 1/B sum_i L_i with grad L_i = g(tau_i | theta)."""
+    weights = gpomdp_weights(
+        traces.rewards, traces.mask, estimator.gamma, estimator.normalize_advantage, estimator.advantage_eps
+    )
+    return gpomdp_surrogate(policy_log_probs(policy, traces), weights, traces.mask).mean()
+
+
+def local_round(
+    node: UAVNode,
+    policy: FedPolicy,
+    global_policy: FedPolicy,
+    partition: int,
+    n_traces: int,
+    round_: int,
+    seed: int,
+    estimator: Estimator,
+) -> tuple[th.Tensor, float, TraceBatch]:
+    """
+    One epoch at node n: compose, sample, mu_n, local update (FedPG's ``_compose``, ``_sample_local``,
+    ``_local_gradients`` and ``_local_update`` for one node).
+
+    :param node: The node.
+    :param policy: Its policy theta^R_n (updated in place).
+    :param global_policy: The global policy theta^L of this epoch.
+    :param partition: e_n: layers z < e_n stay the node's own.
+    :param n_traces: B.
+    :param round_: The epoch c.
+    :param seed: The run's node seed.
+    :param estimator: The estimator's settings.
+    :return: mu_n, the local loss and the traces.
+    """
+    layer_groups = policy.layer_groups()
+    compose_(policy, global_policy, layer_groups, partition)
+    traces = node.sample(policy, n_traces, round_, seed, estimator)
+    n = node.partition_id
+    loss = _gpomdp_loss(policy, traces, estimator)
+    check_finite(loss.detach(), f"node {n}, stage 'local loss' (epoch {round_})")
+    gradient = flat_grad(loss, list(policy.parameters()))
+    check_finite(gradient, f"node {n}, stage 'local gradients' (epoch {round_})")
+    if estimator.local_update:
+        keep = [layer < partition for layer in layer_index(policy, layer_groups)]
+        if any(keep):
+            set_flat_grad(policy.parameters(), gradient, keep)
+            policy.optimizer.step()
+            policy.optimizer.zero_grad(set_to_none=True)
+    return gradient, float(loss.detach()), traces
+
+
+def _partition_id(context: Context, settings: FlowerSettings) -> int:
+    if "partition-id" not in context.node_config:
+        raise ValueError(
+            "this SuperNode has no partition-id: start it with "
+            f"--node-config 'partition-id=N num-partitions={settings.n_nodes}'"
+        )
+    partition_id = int(context.node_config["partition-id"])
+    partitions = context.node_config.get("num-partitions")
+    if partitions is not None and int(partitions) != settings.n_nodes:
+        raise ValueError(
+            f"num-partitions={partitions} in the node config, but the run has {settings.n_nodes} nodes"
+        )
+    return partition_id
+
+
+def make_client_app(overrides: Mapping[str, Any] | None = None) -> ClientApp:
+    """
+    The UAV ``ClientApp``; ``overrides`` take precedence over ``context.run_config``.
+
+    ``flwr run`` passes the run config in the context; ``run_simulation`` cannot, so
+    :func:`~sb3_fed.distributed.flower.simulation.run_flower_simulation` passes it here.
+
+    :param overrides: Run config keys (see :mod:`sb3_fed.distributed.flower.config`).
+    :return: The ClientApp.
+    """
+    fixed = dict(overrides or {})
+    client_app = ClientApp()
+
+    def setup(context: Context) -> tuple[FlowerSettings, UAVNode]:
+        settings = FlowerSettings.from_run_config({**context.run_config, **fixed})
+        th.set_num_threads(settings.torch_threads)
+        return settings, UAVNode(settings, _partition_id(context, settings))
+
+    @client_app.query("join")
+    def join(message: Message, context: Context) -> Message:
+        _, node = setup(context)
+        content = RecordDict(
+            {
+                "statistics": statistics_to_record(node.statistics()),
+                "node": ConfigRecord({"partition-id": node.partition_id}),
+            }
+        )
+        return Message(content, reply_to=message)
+
+    @client_app.train()
+    def train(message: Message, context: Context) -> Message:
+        settings, node = setup(context)
+        config = message.content.config_records["config"]
+        round_ = int(config["round"])
+        if settings.drops_out(node.partition_id, round_):
+            raise DroppedOut(
+                f"node {node.partition_id} drops out of round {round_} (drop-out in the run config)"
+            )
+        lr = float(config["local-lr"])
+        estimator = Estimator.from_config(config)
+        global_state = record_to_state_dict(message.content.array_records["global"])
+        global_policy = node.make_policy(lr)
+        global_policy.load_state_dict(global_state)
+        policy = _restore(node, context, global_state, lr)
+        update_learning_rate(policy.optimizer, lr)
+        gradient, loss, traces = local_round(
+            node,
+            policy,
+            global_policy,
+            int(config["partition"]),
+            int(config["local-batch"]),
+            round_,
+            int(config["seed"]),
+            estimator,
+        )
+        _save(policy, context)
+        content = RecordDict(
+            {
+                "gradient": tensor_to_record(gradient),
+                "traces": ArrayRecord(
+                    {
+                        "returns": tensor_to_record(traces.returns)["tensor"],
+                        "lengths": tensor_to_record(traces.lengths)["tensor"],
+                    }
+                ),
+                "metrics": MetricRecord(
+                    {
+                        "partition-id": node.partition_id,
+                        "loss": loss,
+                        "total-reward": float(traces.returns.mean()),
+                        "n-traces": int(traces.n_traces),
+                        "n-steps": int(traces.n_steps),
+                    }
+                ),
+            }
+        )
+        return Message(content, reply_to=message)
+
+    return client_app
+
+
+#: The ClientApp of ``flwr run`` (``[tool.flwr.app.components] clientapp``).
+app = make_client_app()
+
+__all__ = ["DroppedOut", "Estimator", "UAVNode", "app", "local_round", "make_client_app"]
