@@ -51,6 +51,7 @@ from sb3_fed.experiments.runner import (
     RunResult,
     _result_from_done,
     check_run_dir,
+    reuse_finished_twin,
     run_one,
 )
 
@@ -324,7 +325,12 @@ def run_specs_ray(
     for spec in specs:  # refuse mismatching folders before any trial starts
         check_run_dir(exp_dir / spec.run_id, spec)
     finished = {spec.run_id for spec in specs if (exp_dir / spec.run_id / DONE_FILE).exists()}
-    todo = [spec for spec in specs if spec.run_id not in finished]
+    reused = {  # the same config finished in another experiment folder: copied, no trial
+        spec.run_id
+        for spec in specs
+        if spec.run_id not in finished and reuse_finished_twin(spec, exp_dir / spec.run_id) is not None
+    }
+    todo = [spec for spec in specs if spec.run_id not in finished | reused]
     errors: dict[str, str] = {}
     if todo:
         with ray_session(address, num_cpus, runtime_env, log_to_driver=progress):
@@ -338,6 +344,8 @@ def run_specs_ray(
         run_dir = exp_dir / spec.run_id
         if spec.run_id in finished:
             result = _result_from_done(spec, run_dir, "skipped")
+        elif spec.run_id in reused:
+            result = _result_from_done(spec, run_dir, "reused")
         elif (run_dir / DONE_FILE).exists():
             result = _result_from_done(spec, run_dir, "resumed" if _done_resumed(run_dir) else "trained")
         else:

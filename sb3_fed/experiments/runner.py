@@ -19,6 +19,9 @@ How a run proceeds (:func:`run_one`):
 - A folder whose ``config.json`` has another config hash or :data:`~sb3_fed.experiments.grid.CONFIG_VERSION`
   (or an experiment folder of another budget or threshold mode) is refused with
   :class:`ResultsMismatchError`: results of different configs are never mixed.
+- A run that another experiment of the same results folder has finished with the same config
+  hash (FedPG-AP with (2.5, 3.0) and e0 = 1 is in ``training_comparison``, ``thresholds`` and
+  ``initial_partition``) is copied, not retrained (:func:`reuse_finished_twin`, status ``"reused"``).
 - Otherwise it trains, recording every epoch's metrics (the ``on_epoch_end`` hook of a
   :class:`~sb3_fed.callbacks.FedCallback`, i.e. FedPG's logger keys) and rewriting
   ``metrics.csv`` atomically after each epoch; every ``checkpoint_every`` epochs it saves the
@@ -50,6 +53,7 @@ import math
 import multiprocessing
 import os
 import platform
+import shutil
 import signal
 import sys
 import time
@@ -119,7 +123,8 @@ class RunResult:
 
     :param run_id: the run's folder name
     :param run_dir: the run's folder
-    :param status: ``"trained"``, ``"resumed"``, ``"skipped"`` (finished before) or ``"failed"``
+    :param status: ``"trained"``, ``"resumed"``, ``"skipped"`` (finished before), ``"reused"``
+        (the finished run of the same config in another experiment folder, copied) or ``"failed"
     :param epochs: epochs in ``metrics.csv``
     :param traces: traces sampled (local and master)
     :param final_total_reward: mean total reward over the final window
@@ -647,6 +652,62 @@ def run_one(
     )
 
 
+def _finished_twin(spec: RunSpec, run_dir: Path) -> Path | None:
+    """A finished run of the same config hash in another folder of the same results folder."""
+    results = run_dir.parent.parent
+    # only experiment folders (with their manifest) of the runner's layout DIR/EXPERIMENT/RUN_ID
+    if not (run_dir.parent / MANIFEST_FILE).exists():
+        return None
+    digest = spec.config_hash()
+    for done in sorted(results.glob(f"*/*/{DONE_FILE}")):
+        twin = done.parent
+        if twin.resolve() == run_dir.resolve() or not (twin / METRICS_FILE).exists():
+            continue
+        if not (twin.parent / MANIFEST_FILE).exists():
+            continue
+        try:
+            summary = json.loads(done.read_text())
+            stored = json.loads((twin / CONFIG_FILE).read_text())
+        except (OSError, json.JSONDecodeError):
+            continue
+        if summary.get("config_hash") == digest and stored.get("config_hash") == digest:
+            if stored.get("config_version") == CONFIG_VERSION:
+                return twin
+    return None
+
+
+def reuse_finished_twin(spec: RunSpec, run_dir: str | os.PathLike) -> RunResult | None:
+    """Copy the finished run of the same config from another experiment folder, if there is one.
+
+    Only between experiment folders of one results folder (``DIR/EXPERIMENT/RUN_ID``, each with
+    its ``experiment.json``): :func:`run_specs` and the Ray backend call it before they start a run.
+    Several experiments of the paper share runs: FedPG-AP with (2.5, 3.0) and e0 = 1 is a group
+    of ``training_comparison``, ``thresholds`` and ``initial_partition``. Their config hashes
+    (everything that changes the numbers) are equal, so the run is trained once per results
+    folder: ``metrics.csv`` and ``model.zip`` are copied, and ``DONE`` (written last) names the
+    source in ``reused_from``. A run with its own ``DONE`` or checkpoint is left alone.
+
+    :param spec: the run
+    :param run_dir: its folder (``config.json`` already checked)
+    :return: the ``"reused"`` result, or None if no finished twin exists
+    """
+    run_dir = Path(run_dir)
+    if (run_dir / DONE_FILE).exists() or (run_dir / CHECKPOINT_FILE).exists():
+        return None
+    twin = _finished_twin(spec, run_dir)
+    if twin is None:
+        return None
+    run_dir.mkdir(parents=True, exist_ok=True)
+    for name in (METRICS_FILE, MODEL_FILE):
+        if (twin / name).exists():
+            with atomic_path(run_dir / name) as tmp:
+                shutil.copyfile(twin / name, tmp)
+    summary = json.loads((twin / DONE_FILE).read_text())
+    summary.update(run_id=spec.run_id, reused_from=f"{twin.parent.name}/{twin.name}")
+    _write_json(run_dir / DONE_FILE, summary)
+    return _result_from_done(spec, run_dir, "reused")
+
+
 def _final_traces(spec: RunSpec) -> int:
     return round(spec.total_traces * PAPER_FINAL_TRACES / PAPER_TRACES)
 
@@ -776,9 +837,12 @@ def run_specs(
 
     try:
         todo = []
-        for spec in specs:  # finished runs are reported here, without starting a worker
-            if (exp_dir / spec.run_id / DONE_FILE).exists():
-                done(_result_from_done(spec, exp_dir / spec.run_id, "skipped"))
+        for spec in specs:  # finished (or reusable) runs are reported here, without starting a worker
+            run_dir = exp_dir / spec.run_id
+            if (run_dir / DONE_FILE).exists():
+                done(_result_from_done(spec, run_dir, "skipped"))
+            elif (reused := reuse_finished_twin(spec, run_dir)) is not None:
+                done(reused)
             else:
                 todo.append(spec)
         if workers == 1 or len(todo) <= 1:
@@ -1039,6 +1103,7 @@ __all__ = [
     "model_class",
     "read_metrics",
     "read_run_config",
+    "reuse_finished_twin",
     "run_all",
     "run_experiment",
     "run_one",

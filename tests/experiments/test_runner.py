@@ -256,3 +256,42 @@ def test_system_model_statistics(tmp_path):
     with open(out / "fas_correlation.csv", newline="") as handle:
         correlation = np.array([[float(v) for v in row] for row in list(csv.reader(handle))[1:]])
     assert correlation.shape == (25, 25) and np.allclose(np.diag(correlation), 1.0)
+
+
+def test_a_run_shared_by_two_experiments_is_trained_once(tmp_path, monkeypatch):
+    # FedPG-AP with (2.5, 3.0) and e0 = 1 is initial_partition's e0-1 group and training_comparison's fedpg-ap
+    first = run_experiment("initial_partition", "test", seeds=[0], out=tmp_path, progress=False)
+    assert [r.status for r in first] == ["trained"] * 3
+    source = tmp_path / "initial_partition" / "e0-1_seed0"
+
+    trained = []
+    original = runner.run_one
+
+    def record(spec, run_dir, **kwargs):
+        trained.append(spec.run_id)
+        return original(spec, run_dir, **kwargs)
+
+    monkeypatch.setattr(runner, "run_one", record)
+    second = run_experiment("training_comparison", "test", seeds=[0], out=tmp_path, progress=False)
+    assert [(r.run_id, r.status) for r in second] == [
+        ("fedpg-ap_seed0", "reused"),
+        ("fedpg-np_seed0", "trained"),
+        ("fedpg-fp_seed0", "trained"),
+        ("svrpg_seed0", "trained"),
+    ]
+    assert "fedpg-ap_seed0" not in trained
+    copy = tmp_path / "training_comparison" / "fedpg-ap_seed0"
+    assert _rows(copy) == _rows(source)
+    assert (copy / "model.zip").read_bytes() == (source / "model.zip").read_bytes()
+    done = json.loads((copy / "DONE").read_text())
+    assert done["reused_from"] == "initial_partition/e0-1_seed0" and done["run_id"] == "fedpg-ap_seed0"
+    assert json.loads((copy / "config.json").read_text())["spec"]["experiment"] == "training_comparison"
+    assert second[0].final_total_reward == first[1].final_total_reward
+    again = run_experiment("training_comparison", "test", seeds=[0], out=tmp_path, progress=False)
+    assert [r.status for r in again] == ["skipped"] * 4
+
+
+def test_runs_outside_an_experiment_folder_are_never_reused(tmp_path, straight):
+    # run_specs into a folder without experiment.json (not the runner's layout): no twin lookup
+    results = run_specs([_spec()], tmp_path / "exp", progress=False)
+    assert [r.status for r in results] == ["trained"]
