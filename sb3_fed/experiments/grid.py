@@ -226,7 +226,7 @@ BUDGETS: dict[str, Budget] = {
         eval_runs=100,
         system_episodes=400,
         description="the paper's settings: default env, net 1024-512-256, B in [60, 70], b = 32, "
-        "30,000 traces, 5 seeds (hours per run on a CPU core)",
+        "30,000 traces, 5 seeds (7-10 minutes per run on a CPU core)",
     ),
     "quick": Budget(
         name="quick",
