@@ -39,18 +39,17 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from sagin_envs.files import atomic_path
-from sb3_fed.experiments.grid import METHODS, RunSpec, local_learner_available
+from sb3_fed.experiments.grid import RunSpec
 from sb3_fed.experiments.runner import (
     CHECKPOINT_FILE,
     CONFIG_FILE,
     DONE_FILE,
     FAULT_ENV,
     METRICS_FILE,
-    LocalLearnerUnavailable,
     RunFailedError,
     RunResult,
     _result_from_done,
-    check_run_dir,
+    check_specs,
     reuse_finished_twin,
     run_one,
 )
@@ -314,16 +313,7 @@ def run_specs_ray(
     """
     _import_ray()
     exp_dir = Path(exp_dir).resolve()  # the trials may run on other nodes or in other folders
-    ids = [spec.run_id for spec in specs]
-    if len(set(ids)) != len(ids):
-        raise ValueError(f"run ids must be unique within an experiment, got {ids}")
-    needs_learner = sorted({s.method for s in specs if "local_learner" in METHODS[s.method][1]})
-    if needs_learner and not local_learner_available():
-        raise LocalLearnerUnavailable(
-            f"methods {needs_learner} need FedPG(local_learner=...), which this version of sb3_fed does not have yet"
-        )
-    for spec in specs:  # refuse mismatching folders before any trial starts
-        check_run_dir(exp_dir / spec.run_id, spec)
+    check_specs(specs, exp_dir)  # before any trial starts
     finished = {spec.run_id for spec in specs if (exp_dir / spec.run_id / DONE_FILE).exists()}
     reused = {  # the same config finished in another experiment folder: copied, no trial
         spec.run_id

@@ -188,6 +188,20 @@ def _column_name(key: str) -> str:
     return key.replace("/", "_")
 
 
+def metrics_row(data: EpochData, wall_time_s: float) -> dict[str, Any]:
+    """One ``metrics.csv`` row of an epoch: its counters, FedPG's logger keys as columns, the wall time.
+
+    :param data: the ``on_epoch_end`` hook's data
+    :param wall_time_s: training wall time so far, in seconds
+    """
+    row: dict[str, Any] = {"epoch": data.epoch, "traces": data.num_traces, "timesteps": data.num_timesteps}
+    for key, value in data.metrics.items():
+        if key not in _SKIPPED_KEYS:
+            row[_column_name(key)] = value
+    row["wall_time_s"] = round(wall_time_s, 3)
+    return row
+
+
 def _cell(value: Any) -> str:
     if value is None:
         return ""
@@ -517,16 +531,7 @@ class RunRecorder(FedCallback):
         self._fault = _fault_epoch()
 
     def _on_epoch_end(self, data: EpochData) -> bool:
-        row: dict[str, Any] = {
-            "epoch": data.epoch,
-            "traces": data.num_traces,
-            "timesteps": data.num_timesteps,
-        }
-        for key, value in data.metrics.items():
-            if key not in _SKIPPED_KEYS:
-                row[_column_name(key)] = value
-        row["wall_time_s"] = round(self.wall_offset + time.perf_counter() - self._start, 3)
-        self.rows.append(row)
+        self.rows.append(metrics_row(data, self.wall_offset + time.perf_counter() - self._start))
         self._pending = True
         return True
 
@@ -794,6 +799,28 @@ def _run_task(spec_dict: dict[str, Any], run_dir: str) -> RunResult:
         return RunResult(spec.run_id, run_dir, "failed", error=f"{type(error).__name__}: {error}\n{tail}")
 
 
+def check_specs(specs: Sequence[RunSpec], exp_dir: Path) -> None:
+    """Refuse a set of runs before any work starts: duplicate run ids, methods this FedPG lacks,
+    run folders of another config (``config.json`` is written in new ones).
+
+    :param specs: the runs
+    :param exp_dir: the experiment folder
+    :raises ValueError: on duplicate run ids
+    :raises LocalLearnerUnavailable: if a method needs ``FedPG(local_learner=...)``
+    :raises ResultsMismatchError: if a run folder holds another config's results
+    """
+    ids = [spec.run_id for spec in specs]
+    if len(set(ids)) != len(ids):
+        raise ValueError(f"run ids must be unique within an experiment, got {ids}")
+    needs_learner = sorted({s.method for s in specs if "local_learner" in METHODS[s.method][1]})
+    if needs_learner and not local_learner_available():
+        raise LocalLearnerUnavailable(
+            f"methods {needs_learner} need FedPG(local_learner=...), which this version of sb3_fed does not have yet"
+        )
+    for spec in specs:
+        check_run_dir(exp_dir / spec.run_id, spec)
+
+
 def run_specs(
     specs: Sequence[RunSpec],
     exp_dir: str | os.PathLike,
@@ -814,16 +841,8 @@ def run_specs(
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise ValueError(f"workers must be a positive integer, got {workers!r}")
     exp_dir = Path(exp_dir)
+    check_specs(specs, exp_dir)
     ids = [spec.run_id for spec in specs]
-    if len(set(ids)) != len(ids):
-        raise ValueError(f"run ids must be unique within an experiment, got {ids}")
-    needs_learner = sorted({s.method for s in specs if "local_learner" in METHODS[s.method][1]})
-    if needs_learner and not local_learner_available():
-        raise LocalLearnerUnavailable(
-            f"methods {needs_learner} need FedPG(local_learner=...), which this version of sb3_fed does not have yet"
-        )
-    for spec in specs:  # refuse mismatching folders before any work starts
-        check_run_dir(exp_dir / spec.run_id, spec)
     results: list[RunResult] = []
     bar = _runs_bar(len(specs), exp_dir.name, progress)
 
@@ -1093,6 +1112,7 @@ __all__ = [
     "build_model",
     "check_manifest",
     "check_run_dir",
+    "check_specs",
     "experiment_dir",
     "final_window_mean",
     "load_manifest",
@@ -1100,6 +1120,7 @@ __all__ = [
     "load_runs",
     "make_run_federation",
     "metric_columns",
+    "metrics_row",
     "model_class",
     "read_metrics",
     "read_run_config",

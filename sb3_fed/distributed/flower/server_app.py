@@ -45,13 +45,12 @@ from sb3_fed.distributed.flower.records import (
     state_dict_to_record,
 )
 from sb3_fed.experiments.grid import RunSpec
-from sb3_fed.experiments.runner import build_model, save_model, write_metrics
+from sb3_fed.experiments.runner import build_model, metrics_row, save_model, write_metrics
 from sb3_fed.fedpg import FederatedPolicyGradient
 
 # A child of Flower's logger, so these lines reach `flwr log` and `flwr run --stream` too.
 LOGGER = logging.getLogger("flwr.sb3_fed")
 MODEL_FILE, METRICS_FILE, SUMMARY_FILE = "model.zip", "metrics.csv", "flower.json"
-_PREFIXES = ("rollout/", "train/", "fed/", "time/")
 
 
 class SatelliteFederation:
@@ -136,18 +135,7 @@ class _RoundRecorder(FedCallback):
         self._start = time.perf_counter()
 
     def _on_epoch_end(self, data: EpochData) -> bool:
-        row: dict[str, Any] = {
-            "epoch": data.epoch,
-            "traces": data.num_traces,
-            "timesteps": data.num_timesteps,
-        }
-        for key, value in data.metrics.items():
-            if key == "time/epochs":
-                continue
-            name = next((key[len(p) :] for p in _PREFIXES if key.startswith(p)), key.replace("/", "_"))
-            row[name] = value
-        row["wall_time_s"] = round(time.perf_counter() - self._start, 3)
-        self.rows.append(row)
+        self.rows.append(metrics_row(data, time.perf_counter() - self._start))
         return True
 
     def _on_step(self) -> bool:
