@@ -32,7 +32,7 @@ from sagin_envs.federation import (
 )
 from sagin_envs.hotspot import SAGINHotspotEnv
 from sagin_envs.vector import SAGINVectorEnv
-from sagin_envs.wrappers import DiscretizeHybridAction, FlattenHybridAction
+from sagin_envs.wrappers import DiscretizeHybridAction, FlattenHybridAction, FlattenHybridVectorAction
 
 __version__ = "0.1.0"
 
@@ -53,6 +53,7 @@ __all__ = [
     "DiscretizeHybridAction",
     "Federation",
     "FlattenHybridAction",
+    "FlattenHybridVectorAction",
     "Heterogeneity",
     "HotspotProfile",
     "NodeStatistics",

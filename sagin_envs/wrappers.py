@@ -10,6 +10,8 @@ Stock SB3 algorithms (PPO, A2C, ...) take a single ``Box``, ``Discrete`` or
 * :class:`FlattenHybridAction` -> ``Box(0, 1, (2 + M,), float32)``: flight values as they
   are, then M phase values in [0, 1] quantised to the C phase levels
   (``c = round(v (C - 1))``, level grid ``v = c / (C - 1)``).
+  :class:`FlattenHybridVectorAction` does the same for a batched
+  :class:`sagin_envs.vector.SAGINVectorEnv` (actions of shape (B, 2 + M)).
 * :class:`DiscretizeHybridAction` -> ``MultiDiscrete([n_headings, n_speeds] + [C] * M)``:
   the flight action on a heading x speed grid, the phase indices passed through.
 
@@ -28,11 +30,13 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
+from gymnasium.vector.utils import batch_space
 
 __all__ = [
     "ACTION_TOLERANCE",
     "DiscretizeHybridAction",
     "FlattenHybridAction",
+    "FlattenHybridVectorAction",
     "bins_to_flight",
     "flight_to_bins",
     "phase_index",
@@ -94,9 +98,9 @@ def _check_int(name: str, value: Any, minimum: int) -> int:
     return int(value)
 
 
-def _hybrid_sizes(env: gym.Env) -> tuple[int, int]:
-    """(M, C) of a hybrid SAGIN action space; ``ValueError`` if the space is not one."""
-    space = env.action_space
+def _hybrid_sizes(env: gym.Env | gym.vector.VectorEnv) -> tuple[int, int]:
+    """(M, C) of a hybrid SAGIN action space (a vector env's single one); ``ValueError`` if not one."""
+    space = env.single_action_space if isinstance(env, gym.vector.VectorEnv) else env.action_space
     expected = "Dict({'flight': Box(0, 1, (2,)), 'ris': MultiDiscrete([C] * M)})"
     if not isinstance(space, spaces.Dict) or set(space.spaces) != {"flight", "ris"}:
         raise ValueError(f"env.action_space must be the hybrid action {expected}, got {space}")
@@ -282,6 +286,49 @@ class FlattenHybridAction(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
         """
         flight, ris = _check_hybrid(action, self.n_elements, self.phase_levels)
         return np.concatenate([flight.astype(np.float32), self.phase_value(ris)])
+
+
+class FlattenHybridVectorAction(gym.vector.VectorActionWrapper):
+    """
+    :class:`FlattenHybridAction` for a batched env: ``Box(0, 1, (B, 2 + M), float32)`` actions
+    of B copies -> the hybrid batch ``{"flight": (B, 2), "ris": (B, M)}``, in one numpy call.
+
+    Same quantisation (``c = round(v (C - 1))``) and the same ``ValueError`` on malformed
+    actions as the single-env wrapper, so a copy of the batch steps exactly as the single env
+    wrapped in :class:`FlattenHybridAction` would.
+
+    ```python
+    from sagin_envs import SAGINVectorEnv
+    from sagin_envs.wrappers import FlattenHybridVectorAction
+
+    envs = FlattenHybridVectorAction(SAGINVectorEnv(num_envs=64))
+    envs.single_action_space  # Box(0.0, 1.0, (2 + M,), float32)
+    ```
+
+    :param env: a vector env whose single action is the hybrid SAGIN action, e.g.
+        :class:`sagin_envs.vector.SAGINVectorEnv`
+    """
+
+    def __init__(self, env: gym.vector.VectorEnv) -> None:
+        super().__init__(env)
+        self.n_elements, self.phase_levels = _hybrid_sizes(env)
+        self.single_action_space = spaces.Box(0.0, 1.0, shape=(2 + self.n_elements,), dtype=np.float32)
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+
+    def actions(self, actions: Any) -> dict[str, np.ndarray]:
+        """Box actions (B, 2 + M) -> the hybrid batch of the wrapped env.
+
+        :param actions: array of shape (B, 2 + M) in [0, 1]
+        :return: ``{"flight": float32 (B, 2), "ris": int64 (B, M)}``
+        """
+        values = _as_float_array("actions", actions)
+        if values.shape != self.action_space.shape:
+            raise ValueError(f"actions must have shape {self.action_space.shape}, got {values.shape}")
+        values = _check_unit_interval("actions", values)
+        return {
+            "flight": values[:, :2].astype(np.float32),
+            "ris": phase_index(values[:, 2:], self.phase_levels),
+        }
 
 
 class DiscretizeHybridAction(gym.ActionWrapper, gym.utils.RecordConstructorArgs):

@@ -154,7 +154,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
 # --- run -----------------------------------------------------------------------------------
 
 
-def _print_results(name: str, results: Sequence[Any], out: str, threshold_mode: str) -> None:
+def _print_results(name: str, results: Sequence[Any], out: str, threshold_mode: str | None) -> None:
     from sb3_fed.experiments.grid import get_experiment
     from sb3_fed.experiments.runner import experiment_dir
 
@@ -510,7 +510,12 @@ def build_parser() -> argparse.ArgumentParser:
         "HEAD:6379; default: start a local Ray on all cores for this command. On a cluster, --out "
         "must be a folder shared by every node at the same path",
     )
-    run.add_argument("--threshold-mode", choices=THRESHOLD_MODES, default="absolute", help=threshold_help)
+    run.add_argument(
+        "--threshold-mode",
+        choices=THRESHOLD_MODES,
+        help=threshold_help.replace("thresholds, default)", "thresholds)")
+        + " Default: the experiment's own, relative for local_learners, absolute for the others.",
+    )
     run.add_argument("--no-progress", action="store_true", help="no progress bars")
     run.set_defaults(run=_cmd_run)
 
@@ -533,7 +538,10 @@ def build_parser() -> argparse.ArgumentParser:
     )
     plot.add_argument("--dpi", type=positive_int, default=120, help="resolution (default 120)")
     plot.add_argument(
-        "--threshold-mode", choices=THRESHOLD_MODES, default="absolute", help="which variant of the results"
+        "--threshold-mode",
+        choices=THRESHOLD_MODES,
+        help="which variant of the results (default: the experiment's own, relative for local_learners, "
+        "absolute for the others)",
     )
     plot.set_defaults(run=_cmd_plot)
 

@@ -49,6 +49,11 @@ exactly as ``learn()`` on the original model would have.
 Episodes run across rounds, as in the learner's own ``learn()``; each ``learn()`` call starts
 them afresh (the env reset above).
 
+Node envs (:func:`learner_vec_env`): one copy per node by default; ``FedPG(local_learner_n_envs=B)``
+gives each learner B copies, natively batched on a federation (one ``SAGINVectorEnv`` behind
+:class:`~sb3_fed.common.vec_env.BatchedVecEnv`), so a rollout's policy forward passes serve all
+B copies at once.
+
 Logging: each learner's logger forwards into FedPG's, under the prefix ``node_{n}/``
 (``node_0/train/loss``, ``node_0/train/approx_kl`` ...), dumped once per epoch with FedPG's keys.
 """
@@ -76,10 +81,11 @@ from stable_baselines3.common.logger import Logger
 from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
 from stable_baselines3.common.policies import BasePolicy
-from stable_baselines3.common.vec_env import DummyVecEnv
+from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecMonitor
 from torch import nn
 
 from sb3_fed.common.hybrid_policy import HybridActorCriticPolicy
+from sb3_fed.common.vec_env import BatchedVecEnv
 from sb3_fed.fedpg.policies import FedPolicy
 from sb3_fed.rollout import FederatedVecEnv, _is_federation, _single_env
 
@@ -359,10 +365,27 @@ def node_env_fns(env: Any, n_nodes: int | None, env_kwargs: dict[str, Any] | Non
     return [partial(_single_env, node, env_kwargs) for node in nodes]
 
 
+def node_vec_env_fns(env: Any) -> list[Callable[[int], gym.vector.VectorEnv]] | None:
+    """
+    One batched-env factory ``num_envs -> VectorEnv`` per node, when ``env`` is a federation
+    (it has ``make_vec_env(n, num_envs)``, natively batched for SAGIN); else None.
+
+    :param env: What ``FedPG(env=...)`` was given.
+    :return: The factories, or None.
+    """
+    if isinstance(env, FederatedVecEnv):
+        return getattr(env, "node_vec_env_fns", None)
+    if _is_federation(env):
+        return [partial(env.make_vec_env, node) for node in range(int(env.n_nodes))]
+    return None
+
+
 def attach_node_envs(fed_env: FederatedVecEnv, env: Any, n_nodes: int | None, env_kwargs: Any) -> None:
-    """Store the per-node single-env factories of ``env`` on ``fed_env`` (as ``fed_env.node_env_fns``)."""
+    """Store the per-node env factories of ``env`` on ``fed_env``: single envs as
+    ``fed_env.node_env_fns``, batched ones (federations only) as ``fed_env.node_vec_env_fns``."""
     if fed_env is not env:
         fed_env.node_env_fns = node_env_fns(env, n_nodes, env_kwargs)
+        fed_env.node_vec_env_fns = node_vec_env_fns(env)
 
 
 class _SpacesOnlyEnv(gym.Env):
@@ -383,9 +406,28 @@ class _SpacesOnlyEnv(gym.Env):
         )
 
 
-def _learner_vec_env(env_fn: Callable[[], gym.Env]) -> DummyVecEnv:
+def learner_vec_env(
+    env_fn: Callable[[], gym.Env],
+    vec_env_fn: Callable[[int], gym.vector.VectorEnv] | None = None,
+    n_envs: int = 1,
+) -> VecEnv:
+    """
+    The SB3 ``VecEnv`` a node's learner steps: ``n_envs`` copies of the node's env.
+
+    - ``n_envs = 1``: ``DummyVecEnv([Monitor(env)])``, as SB3 builds for one env;
+    - ``n_envs > 1`` and a batched factory: ``VecMonitor(BatchedVecEnv(vec_env_fn(n_envs)))``, all
+      copies in one numpy step (the copies of a SAGIN node end their episodes together);
+    - ``n_envs > 1`` without one: ``DummyVecEnv`` of ``n_envs`` Monitor-wrapped copies.
+
+    :param env_fn: The node's single-env factory.
+    :param vec_env_fn: The node's ``num_envs -> VectorEnv`` factory (:func:`node_vec_env_fns`), or None.
+    :param n_envs: Copies of the env (``FedPG(local_learner_n_envs=...)``).
+    :return: The learner's env.
+    """
     # Monitor records the episodes; early resets happen at the start of every learn().
-    return DummyVecEnv([lambda: Monitor(env_fn(), allow_early_resets=True)])
+    if n_envs > 1 and vec_env_fn is not None:
+        return VecMonitor(BatchedVecEnv(vec_env_fn(n_envs)))
+    return DummyVecEnv([lambda: Monitor(env_fn(), allow_early_resets=True)] * n_envs)
 
 
 class FlattenedFederation:
@@ -417,8 +459,11 @@ class FlattenedFederation:
         return self._wrap(self.federation.make_env(n, **overrides))
 
     def make_vec_env(self, n: int, num_envs: int, **overrides: Any) -> gym.vector.VectorEnv:
-        """``num_envs`` wrapped copies of node n's env (a ``SyncVectorEnv``)."""
-        return gym.vector.SyncVectorEnv([partial(self.make_env, n, **overrides)] * num_envs)
+        """``num_envs`` copies of node n's env: the federation's own batched env (natively batched
+        for SAGIN) in ``FlattenHybridVectorAction``."""
+        from sagin_envs.wrappers import FlattenHybridVectorAction
+
+        return FlattenHybridVectorAction(self.federation.make_vec_env(n, num_envs, **overrides))
 
     def __getattr__(self, name: str) -> Any:
         if name == "federation":
@@ -427,10 +472,9 @@ class FlattenedFederation:
         if name == "make_virtual_env":
             return lambda **overrides: self._wrap(value(**overrides))
         if name == "make_virtual_vec_env":
-            virtual = self.federation.make_virtual_env
-            return lambda num_envs, **kw: gym.vector.SyncVectorEnv(
-                [lambda: self._wrap(virtual(**kw))] * num_envs
-            )
+            from sagin_envs.wrappers import FlattenHybridVectorAction
+
+            return lambda num_envs, **kw: FlattenHybridVectorAction(value(num_envs, **kw))
         return value
 
 
@@ -577,6 +621,9 @@ class LocalLearners:
     :param layer_map: FedPG's ``layer_map`` argument (see :func:`make_layer_map`).
     :param state: The saved state of a loaded model, or None for a new one.
     :param logger: Returns FedPG's logger.
+    :param vec_env_fns: One batched-env factory ``num_envs -> VectorEnv`` per node
+        (:func:`node_vec_env_fns`), or None.
+    :param n_envs: Copies of its node's env that each learner steps at once (see :func:`learner_vec_env`).
     """
 
     def __init__(
@@ -594,9 +641,14 @@ class LocalLearners:
         layer_map: Any,
         state: dict[str, Any] | None,
         logger: Callable[[], Logger],
+        vec_env_fns: list[Callable[[int], gym.vector.VectorEnv]] | None = None,
+        n_envs: int = 1,
     ):
         if env_fns is not None and len(env_fns) != n_nodes:
             raise ValueError(f"env: {len(env_fns)} node envs for {n_nodes} nodes")
+        if vec_env_fns is not None and len(vec_env_fns) != n_nodes:
+            raise ValueError(f"env: {len(vec_env_fns)} batched node envs for {n_nodes} nodes")
+        self.n_envs = n_envs
         self.learner_class = learner_class
         self.learner_kwargs = check_local_learner(learner_class, learner_kwargs)
         self.policy_class = policy_class
@@ -612,7 +664,7 @@ class LocalLearners:
             }
         self.state = state
         self.learners = [
-            self._make_learner(node, None if env_fns is None else env_fns[node], seed, logger)
+            self._make_learner(node, self._node_env(node, env_fns, vec_env_fns), seed, logger)
             for node in range(n_nodes)
         ]
         for learner, (num_timesteps, n_updates) in zip(self.learners, state["counters"]):
@@ -623,13 +675,19 @@ class LocalLearners:
             callback.init_callback(learner)
         self._before: list[dict[str, th.Tensor]] = [{} for _ in self.learners]
 
+    def _node_env(
+        self, node: int, env_fns: list[Callable] | None, vec_env_fns: list[Callable] | None
+    ) -> VecEnv:
+        """Node ``node``'s learner env (:func:`learner_vec_env`); spaces only without factories."""
+        if env_fns is None:
+            return DummyVecEnv(
+                [lambda: _SpacesOnlyEnv(self.observation_space, self.action_space)] * self.n_envs
+            )
+        return learner_vec_env(env_fns[node], None if vec_env_fns is None else vec_env_fns[node], self.n_envs)
+
     def _make_learner(
-        self, node: int, env_fn: Callable | None, seed: int | None, logger: Callable[[], Logger]
+        self, node: int, env: VecEnv, seed: int | None, logger: Callable[[], Logger]
     ) -> OnPolicyAlgorithm:
-        if env_fn is None:
-            env = DummyVecEnv([lambda: _SpacesOnlyEnv(self.observation_space, self.action_space)])
-        else:
-            env = _learner_vec_env(env_fn)
         sequence = _node_seed(seed, node)
         learner_seed = None if sequence is None else int(sequence.generate_state(1)[0] % 2**31)
         name = self.learner_class.__name__
@@ -684,7 +742,11 @@ class LocalLearners:
             node_policy.load_state_dict(policy.state_dict())
         return policy
 
-    def set_envs(self, env_fns: list[Callable[[], gym.Env]] | None) -> None:
+    def set_envs(
+        self,
+        env_fns: list[Callable[[], gym.Env]] | None,
+        vec_env_fns: list[Callable[[int], gym.vector.VectorEnv]] | None = None,
+    ) -> None:
         """Give the learners new node envs (``FedPG.set_env``); their episodes start afresh."""
         if env_fns is None:
             raise ValueError(
@@ -692,8 +754,10 @@ class LocalLearners:
             )
         if len(env_fns) != len(self.learners):
             raise ValueError(f"env: {len(env_fns)} node envs for {len(self.learners)} nodes")
-        for learner, env_fn in zip(self.learners, env_fns):
-            learner.set_env(_learner_vec_env(env_fn))
+        if vec_env_fns is not None and len(vec_env_fns) != len(self.learners):
+            raise ValueError(f"env: {len(vec_env_fns)} batched node envs for {len(self.learners)} nodes")
+        for node, learner in enumerate(self.learners):
+            learner.set_env(self._node_env(node, env_fns, vec_env_fns))
             learner._last_obs = None
 
     def reseed(self, seed: int) -> None:

@@ -131,7 +131,7 @@ def final_std(metrics: dict[str, np.ndarray], column: str, final_traces: int) ->
 
 
 def _groups(
-    results: Any, experiment: str, threshold_mode: str
+    results: Any, experiment: str, threshold_mode: str | None
 ) -> tuple[dict[str, Any], list[tuple[dict, list[RunData]]]]:
     manifest = load_manifest(results, experiment, threshold_mode)
     by_group = load_runs(results, experiment, threshold_mode)
@@ -150,11 +150,34 @@ def _title(manifest: dict[str, Any], what: str, figure: str | None) -> str:
     return f"{where}{what}\n{manifest['experiment']}, budget {manifest['budget']}{mode}"
 
 
+#: the inset's boxes in axes coordinates, in order of preference: lower right, upper right
+INSET_BOXES = ((0.58, 0.1, 0.38, 0.32), (0.58, 0.58, 0.38, 0.32))
+
+
+def _free_corner(ax: Any, curves: Sequence[tuple[np.ndarray, np.ndarray, np.ndarray]]) -> tuple[float, ...]:
+    """The box of :data:`INSET_BOXES` that hides the fewest points of the mean +- std bands
+    (the first on a tie), so the inset does not cover the curves' late stage."""
+    (x0, x1), (y0, y1) = ax.get_xlim(), ax.get_ylim()
+
+    def hidden(box: tuple[float, ...]) -> int:
+        left, bottom, width, height = box
+        count = 0
+        for grid, mean, std in curves:
+            u = (grid - x0) / (x1 - x0)
+            inside_x = (u >= left) & (u <= left + width)
+            for y in (mean - std, mean, mean + std):
+                v = (y - y0) / (y1 - y0)
+                count += int(np.sum(inside_x & (v >= bottom) & (v <= bottom + height)))
+        return count
+
+    return min(INSET_BOXES, key=hidden)
+
+
 def fig_training_mean_std(
     results: str | os.PathLike,
     experiment: str = "training_comparison",
     column: str = "total_reward",
-    threshold_mode: str = "absolute",
+    threshold_mode: str | None = None,
     figure: str | None = None,
 ) -> Figure:
     """Mean +- std over seeds of ``column`` vs traces, one band per group, with an inset of the std
@@ -164,13 +187,13 @@ def fig_training_mean_std(
     :param experiment: ``training_comparison`` (Fig. 5), ``thresholds`` (Fig. 9),
         ``initial_partition`` (Fig. 11) or ``local_learners``
     :param column: a ``metrics.csv`` column
-    :param threshold_mode: which variant of the experiment
+    :param threshold_mode: which variant of the experiment (None: the experiment's own)
     :param figure: the paper figure's name for the title (e.g. ``"Fig. 5"``)
     """
     manifest, groups = _groups(results, experiment, threshold_mode)
     fig = _figure()
     ax = fig.add_subplot()
-    inset = ax.inset_axes((0.58, 0.1, 0.38, 0.32))
+    curves = []
     for color, (group, runs) in zip(_colors(len(groups)), groups):
         if not runs:
             continue
@@ -183,6 +206,9 @@ def fig_training_mean_std(
             gid=f"mean:{group['group']}",
         )
         ax.fill_between(grid, mean - std, mean + std, color=color, alpha=0.2, linewidth=0)
+        curves.append((group, color, grid, mean, std))
+    inset = ax.inset_axes(_free_corner(ax, [(g, m, s) for _, _, g, m, s in curves]))
+    for group, color, grid, _, std in curves:
         late = grid >= grid[-1] - manifest["final_traces"]
         inset.plot(grid[late], std[late], color=color, gid=f"std:{group['group']}")
     inset.set_title(f"std, final {manifest['final_traces']:,} traces", fontsize=7)
@@ -200,7 +226,7 @@ def fig_median_worst(
     results: str | os.PathLike,
     experiment: str = "training_comparison",
     column: str = "total_reward",
-    threshold_mode: str = "absolute",
+    threshold_mode: str | None = None,
     figure: str | None = None,
 ) -> Figure:
     """``column`` per epoch of each group's median run (solid) and worst run (dashed) (Figs. 6, 7).
@@ -208,7 +234,7 @@ def fig_median_worst(
     :param results: the results folder
     :param experiment: a training experiment
     :param column: ``total_reward`` (Fig. 6), ``local_loss`` (Fig. 7), ``grad_distance_mean`` (Figs. 10, 12)
-    :param threshold_mode: which variant of the experiment
+    :param threshold_mode: which variant of the experiment (None: the experiment's own)
     :param figure: the paper figure's name for the title
     """
     manifest, groups = _groups(results, experiment, threshold_mode)
@@ -242,14 +268,14 @@ def fig_median_worst(
 def fig_grad_distance(
     results: str | os.PathLike,
     experiment: str = "thresholds",
-    threshold_mode: str = "absolute",
+    threshold_mode: str | None = None,
     figure: str | None = None,
 ) -> Figure:
     """Mean distance between local gradients, median vs worst run (Figs. 10, 12).
 
     :param results: the results folder
     :param experiment: ``thresholds`` (Fig. 10) or ``initial_partition`` (Fig. 12)
-    :param threshold_mode: which variant of the experiment
+    :param threshold_mode: which variant of the experiment (None: the experiment's own)
     :param figure: the paper figure's name for the title
     """
     return fig_median_worst(results, experiment, "grad_distance_mean", threshold_mode, figure)
@@ -259,7 +285,7 @@ def slope_std_points(
     results: str | os.PathLike,
     experiment: str = "training_comparison",
     column: str = "local_loss",
-    threshold_mode: str = "absolute",
+    threshold_mode: str | None = None,
 ) -> list[dict[str, Any]]:
     """Fig. 8's points: early slope and final std of ``column`` for each group's median and worst run.
 
@@ -289,7 +315,7 @@ def fig_slope_std_scatter(
     results: str | os.PathLike,
     experiment: str = "training_comparison",
     column: str = "local_loss",
-    threshold_mode: str = "absolute",
+    threshold_mode: str | None = None,
     figure: str | None = None,
 ) -> Figure:
     """Early slope of the loss (first 8,000 traces, scaled) vs its std over the final 10,000
@@ -298,7 +324,7 @@ def fig_slope_std_scatter(
     :param results: the results folder
     :param experiment: a training experiment
     :param column: the loss column
-    :param threshold_mode: which variant of the experiment
+    :param threshold_mode: which variant of the experiment (None: the experiment's own)
     :param figure: the paper figure's name for the title
     """
     manifest = load_manifest(results, experiment, threshold_mode)
@@ -327,13 +353,13 @@ def fig_slope_std_scatter(
     return fig
 
 
-def threshold_table(results: str | os.PathLike, threshold_mode: str = "absolute") -> list[dict[str, Any]]:
+def threshold_table(results: str | os.PathLike, threshold_mode: str | None = None) -> list[dict[str, Any]]:
     """Table II with the stored outcome: per threshold pair the buffer area A = pi (far^2 - close^2)
     and the final total reward (mean and std over seeds), with the mean partition e_n over nodes,
     epochs and seeds (how much the pair personalised).
 
     :param results: the results folder (``thresholds`` experiment)
-    :param threshold_mode: which variant
+    :param threshold_mode: which variant (None: the experiment's own, absolute)
     """
     manifest, groups = _groups(results, "thresholds", threshold_mode)
     rows = []
@@ -361,11 +387,11 @@ def threshold_table(results: str | os.PathLike, threshold_mode: str = "absolute"
     return rows
 
 
-def fig_threshold_table(results: str | os.PathLike, threshold_mode: str = "absolute") -> Figure:
+def fig_threshold_table(results: str | os.PathLike, threshold_mode: str | None = None) -> Figure:
     """Table II: threshold pairs, buffer areas and the stored final reward of each pair.
 
     :param results: the results folder
-    :param threshold_mode: which variant
+    :param threshold_mode: which variant (None: the experiment's own, absolute)
     """
     manifest = load_manifest(results, "thresholds", threshold_mode)
     rows = threshold_table(results, threshold_mode)
@@ -391,7 +417,7 @@ def fig_threshold_table(results: str | os.PathLike, threshold_mode: str = "absol
     return fig
 
 
-def _validation_dir(results: str | os.PathLike, threshold_mode: str) -> Any:
+def _validation_dir(results: str | os.PathLike, threshold_mode: str | None) -> Any:
     path = experiment_dir(results, "validation", threshold_mode)
     if not (path / "DONE").exists():
         mode = " --threshold-mode relative" if threshold_mode == "relative" else ""
@@ -402,13 +428,13 @@ def _validation_dir(results: str | os.PathLike, threshold_mode: str) -> Any:
 
 
 def fig_validation_rate(
-    results: str | os.PathLike, threshold_mode: str = "absolute", node: str = "all"
+    results: str | os.PathLike, threshold_mode: str | None = None, node: str = "all"
 ) -> Figure:
     """Mean downlink rate over the period T of each method's median run and of the reference
     policies, mean over the validation runs (Fig. 13).
 
     :param results: the results folder
-    :param threshold_mode: which variant
+    :param threshold_mode: which variant (None: the experiment's own, absolute)
     :param node: ``"all"`` (every node's runs) or ``"node_n"``
     """
     rows = [
@@ -459,11 +485,11 @@ def fig_validation_rate(
     return fig
 
 
-def validation_summary(results: str | os.PathLike, threshold_mode: str = "absolute") -> list[dict[str, Any]]:
+def validation_summary(results: str | os.PathLike, threshold_mode: str | None = None) -> list[dict[str, Any]]:
     """The stored ``summary.csv`` of the validation, numbers as floats.
 
     :param results: the results folder
-    :param threshold_mode: which variant
+    :param threshold_mode: which variant (None: the experiment's own, absolute)
     """
     rows = read_csv(_validation_dir(results, threshold_mode) / "summary.csv")
     for row in rows:
@@ -473,12 +499,12 @@ def validation_summary(results: str | os.PathLike, threshold_mode: str = "absolu
     return rows
 
 
-def fig_cv_sd(results: str | os.PathLike, threshold_mode: str = "absolute", node: str = "all") -> Figure:
+def fig_cv_sd(results: str | os.PathLike, threshold_mode: str | None = None, node: str = "all") -> Figure:
     """Coefficient of variation (std / mean over runs) vs slope deviation (|slope| of the mean
     rate over time) of every validated policy (Fig. 14).
 
     :param results: the results folder
-    :param threshold_mode: which variant
+    :param threshold_mode: which variant (None: the experiment's own, absolute)
     :param node: ``"all"`` or ``"node_n"``
     """
     rows = [r for r in validation_summary(results, threshold_mode) if r["node"] == node]
@@ -695,13 +721,14 @@ assert all(entry.experiment in EXPERIMENTS for entry in FIGURES.values())
 
 
 def plot_figure(
-    name: str, results: str | os.PathLike, threshold_mode: str = "absolute", **kwargs: Any
+    name: str, results: str | os.PathLike, threshold_mode: str | None = None, **kwargs: Any
 ) -> Figure:
     """The figure called ``name`` (a key of :data:`FIGURES`) from the stored results.
 
     :param name: e.g. ``"fig5"``; an unknown name lists the valid ones
     :param results: the results folder
-    :param threshold_mode: which variant of the experiments (not used by ``fig2-3``)
+    :param threshold_mode: which variant of the experiments (not used by ``fig2-3``); None: each
+        experiment's own (relative for ``local_learners``, absolute for the others)
     :param kwargs: more arguments of the figure function
     """
     if name not in FIGURES:

@@ -159,8 +159,11 @@ class Budget:
     :param eval_runs: fresh environments per node in the validation (paper: 100)
     :param system_episodes: episodes per link budget for the system-model statistics (Figs. 2-3)
     :param system_env_kwargs: env of the system-model statistics (default: the paper's env)
-    :param learner_steps: with a local learner (PPO / A2C): env steps per node and round (its
-        ``n_steps``), B x T at the budget's mean B, so a round samples as many traces as FedPG's epoch
+    :param learner_steps: with a local learner (PPO / A2C): env steps per node and round, B x T at
+        the budget's mean B, so a round samples as many traces as FedPG's epoch
+    :param learner_envs: copies of its node's env each learner steps at once
+        (``FedPG(local_learner_n_envs=...)``, natively batched); the learner's ``n_steps`` is
+        ``learner_steps / learner_envs``. B copies of T steps: one whole trace per copy and round
     :param learner_batch: PPO's minibatch size
     :param learner_epochs: PPO's epochs per round
     :param description: one line for ``--help`` and the docs
@@ -180,19 +183,28 @@ class Budget:
     system_episodes: int
     system_env_kwargs: dict[str, Any] = field(default_factory=dict)
     learner_steps: int = 1950
+    learner_envs: int = 65
     learner_batch: int = 195
     learner_epochs: int = 10
     description: str = ""
 
+    def __post_init__(self) -> None:
+        if self.learner_envs < 1 or self.learner_steps % self.learner_envs:
+            raise ValueError(
+                f"Budget {self.name!r}: learner_envs must be >= 1 and divide learner_steps={self.learner_steps}, "
+                f"got {self.learner_envs}"
+            )
+
     def learner_kwargs(self, learner: str, gamma: float = 0.99) -> dict[str, Any]:
         """``local_learner_kwargs`` of ``learner`` (``"PPO"`` or ``"A2C"``) at this budget.
 
-        One round is one rollout of :attr:`learner_steps` per node (then ``train()``), with the
-        budget's learning rate and the runs' gamma; PPO takes :attr:`learner_batch` and
-        :attr:`learner_epochs`. Not in the paper: chosen to match FedPG's per-epoch sampling.
+        One round is one rollout of :attr:`learner_steps` per node (``n_steps`` in each of the
+        :attr:`learner_envs` copies, then ``train()``), with the budget's learning rate and the
+        runs' gamma; PPO takes :attr:`learner_batch` and :attr:`learner_epochs`. Not in the
+        paper: chosen to match FedPG's per-epoch sampling.
         """
         kwargs: dict[str, Any] = {
-            "n_steps": self.learner_steps,
+            "n_steps": self.learner_steps // self.learner_envs,
             "learning_rate": self.learning_rate,
             "gamma": gamma,
         }
@@ -242,6 +254,7 @@ BUDGETS: dict[str, Budget] = {
         eval_runs=100,
         system_episodes=100,
         learner_steps=90,
+        learner_envs=9,
         learner_batch=45,
         learner_epochs=4,
         description="the whole grid in minutes (CI, a first look): K = 5, M = 16, C = 8, T = 10, "
@@ -262,6 +275,7 @@ BUDGETS: dict[str, Budget] = {
         system_episodes=8,
         system_env_kwargs={"n_users": 3, "n_elements": 4, "phase_levels": 4, "horizon": 5},
         learner_steps=20,
+        learner_envs=4,
         learner_batch=10,
         learner_epochs=2,
         description="seconds per run, for the test suite: N = 3, K = 3, M = 4, C = 4, T = 5, net 16-16-16, 80 traces",
@@ -303,6 +317,9 @@ class RunSpec:
     :param gamma: discount of the reward-to-go
     :param local_learner_kwargs: ``FedPG(local_learner_kwargs=...)`` of ``ppo-local`` / ``a2c-local``
         (default from the budget, :meth:`Budget.learner_kwargs`); empty for the other methods
+    :param local_learner_n_envs: ``FedPG(local_learner_n_envs=...)`` of ``ppo-local`` / ``a2c-local``
+        (default from the budget, :attr:`Budget.learner_envs`); 1 for the other methods, whose
+        config hash leaves it out
     :param experiment: the experiment the run belongs to (not part of the config hash)
     :param group: the curve it belongs to, e.g. ``"fedpg-ap"`` or ``"t2.5-3.0"`` (not hashed)
     :param label: legend label (not hashed)
@@ -326,6 +343,7 @@ class RunSpec:
     learning_rate: float = 1e-3
     gamma: float = 0.99
     local_learner_kwargs: dict[str, Any] = field(default_factory=dict)
+    local_learner_n_envs: int = 1
     experiment: str = "train"
     group: str = ""
     label: str = ""
@@ -386,6 +404,11 @@ class RunSpec:
                 f"({', '.join(m for m in METHODS if 'local_learner' in METHODS[m][1])}) only, not {self.method!r}"
             )
         set_(self, "local_learner_kwargs", dict(sorted(kwargs.items())))
+        set_(self, "local_learner_n_envs", _check_int("local_learner_n_envs", self.local_learner_n_envs, 1))
+        if self.local_learner_n_envs != 1 and not self.uses_local_learner:
+            raise ValueError(
+                f"local_learner_n_envs applies to the local-learner methods only, not {self.method!r}; leave it at 1"
+            )
         if not self.group:
             set_(self, "group", self.method)
         if not self.label:
@@ -439,6 +462,8 @@ class RunSpec:
         hidden = [
             f for f in self.PRESENTATION_FIELDS if not (f == "checkpoint_every" and self.uses_local_learner)
         ]
+        if not self.uses_local_learner:
+            hidden.append("local_learner_n_envs")  # always 1; keeps the hashes of earlier native runs
         out = {k: v for k, v in self.to_dict().items() if k not in hidden}
         out["config_version"] = CONFIG_VERSION
         return out
@@ -476,6 +501,8 @@ class RunSpec:
         learner = METHODS[method][1].get("local_learner") if method in METHODS else None
         if learner is not None and "local_learner_kwargs" not in changes:
             values["local_learner_kwargs"] = budget.learner_kwargs(learner, values.get("gamma", 0.99))
+        if learner is not None and "local_learner_n_envs" not in changes:
+            values["local_learner_n_envs"] = budget.learner_envs
         return cls(**values)
 
 
@@ -520,6 +547,8 @@ class Experiment:
     :param kind: ``"training"`` (groups x seeds), ``"validation"`` (Sec. V.D on ``source``'s
         median runs) or ``"system"`` (env statistics, no training)
     :param source: the training experiment a validation reads
+    :param threshold_mode: the mode its runs use when none is asked for (``threshold_mode=None``):
+        ``"absolute"`` (the paper's), or ``"relative"`` where distances have another scale
     """
 
     name: str
@@ -528,9 +557,18 @@ class Experiment:
     groups: tuple[Group, ...] = ()
     kind: str = "training"
     source: str | None = None
+    threshold_mode: str = "absolute"
 
-    def folder(self, threshold_mode: str = "absolute") -> str:
-        """Results folder name: ``NAME`` (absolute thresholds) or ``NAME-relative``."""
+    def mode(self, threshold_mode: str | None = None) -> str:
+        """``threshold_mode``, or the experiment's own when None."""
+        return self.threshold_mode if threshold_mode is None else threshold_mode
+
+    def folder(self, threshold_mode: str | None = None) -> str:
+        """Results folder name: ``NAME`` (absolute thresholds) or ``NAME-relative``.
+
+        :param threshold_mode: ``"absolute"``, ``"relative"`` or None (the experiment's own)
+        """
+        threshold_mode = self.mode(threshold_mode)
         if threshold_mode not in THRESHOLD_MODES:
             raise ValueError(
                 f"unknown threshold_mode {threshold_mode!r}; valid modes: {', '.join(THRESHOLD_MODES)}"
@@ -543,14 +581,16 @@ class Experiment:
         self,
         budget: str | Budget = "quick",
         seeds: int | Sequence[int] | None = None,
-        threshold_mode: str = "absolute",
+        threshold_mode: str | None = None,
     ) -> list[RunSpec]:
         """The runs of this experiment (groups x seeds), in group order then seed order.
 
         :param budget: one of :data:`BUDGETS`
         :param seeds: a number of seeds (0 .. n - 1), explicit seeds, or None for the budget's
-        :param threshold_mode: ``"absolute"`` (the paper's pairs) or ``"relative"``
+        :param threshold_mode: ``"absolute"`` (the paper's pairs), ``"relative"``, or None (the
+            experiment's own, :attr:`threshold_mode`)
         """
+        threshold_mode = self.mode(threshold_mode)
         budget = get_budget(budget)
         seed_list = seed_values(budget.n_seeds if seeds is None else seeds)
         specs = []
@@ -573,8 +613,9 @@ class Experiment:
                 )
         return specs
 
-    def manifest(self, budget: str | Budget, threshold_mode: str = "absolute") -> dict[str, Any]:
+    def manifest(self, budget: str | Budget, threshold_mode: str | None = None) -> dict[str, Any]:
         """What the results folder records about the experiment (and checks on reuse)."""
+        threshold_mode = self.mode(threshold_mode)
         budget = get_budget(budget)
         groups = []
         for group in self.groups:
@@ -650,9 +691,10 @@ EXPERIMENTS: dict[str, Experiment] = {
     ),
     "local_learners": Experiment(
         name="local_learners",
-        title="FedPG-AP with GPOMDP, PPO and A2C as the local learner (use --threshold-mode relative: "
+        title="FedPG-AP with GPOMDP, PPO and A2C as the local learner (relative thresholds by default: "
         "pseudo-gradients have their own scale)",
         figures=("notebook 06",),
+        threshold_mode="relative",
         groups=(
             Group("fedpg-ap", "GPOMDP (FedPG-AP)", "fedpg-ap"),
             Group("ppo-local", "PPO local", "ppo-local"),

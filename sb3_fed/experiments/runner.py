@@ -324,6 +324,7 @@ def build_model(spec: RunSpec, federation: Any = None, verbose: int = 0) -> Any:
 
         settings["local_learner"] = getattr(stable_baselines3, learner)
         settings["local_learner_kwargs"] = dict(spec.local_learner_kwargs)
+        settings["local_learner_n_envs"] = spec.local_learner_n_envs
         settings["master"] = None  # the SVRPG master needs a FedPolicy; FedAvg-style server step
     federation = make_run_federation(spec) if federation is None else federation
     common = dict(
@@ -767,13 +768,13 @@ def _result_from_done(spec: RunSpec, run_dir: Path, status: str) -> RunResult:
 
 
 def experiment_dir(
-    results: str | os.PathLike, experiment: str | Experiment, threshold_mode: str = "absolute"
+    results: str | os.PathLike, experiment: str | Experiment, threshold_mode: str | None = None
 ) -> Path:
     """``DIR/EXPERIMENT`` (``EXPERIMENT-relative`` for relative thresholds).
 
     :param results: the results folder (``--out``)
     :param experiment: one of :data:`~sb3_fed.experiments.grid.EXPERIMENTS`
-    :param threshold_mode: ``"absolute"`` or ``"relative"``
+    :param threshold_mode: ``"absolute"``, ``"relative"`` or None (the experiment's own)
     """
     return Path(results) / get_experiment(experiment).folder(threshold_mode)
 
@@ -923,7 +924,7 @@ def run_experiment(
     seeds: int | Sequence[int] | None = None,
     out: str | os.PathLike = "results",
     workers: int = 1,
-    threshold_mode: str = "absolute",
+    threshold_mode: str | None = None,
     progress: bool = True,
     backend: str = "local",
     address: str | None = None,
@@ -939,7 +940,9 @@ def run_experiment(
     :param seeds: number of seeds (or the seeds); default: the budget's
     :param out: the results folder
     :param workers: parallel processes (``backend="local"`` only)
-    :param threshold_mode: ``"absolute"`` (paper) or ``"relative"`` thresholds
+    :param threshold_mode: ``"absolute"`` (paper) or ``"relative"`` thresholds; None: the
+        experiment's own (:attr:`~sb3_fed.experiments.grid.Experiment.threshold_mode`, relative
+        for ``local_learners``, absolute for the others)
     :param progress: progress bars
     :param backend: ``"local"`` (this process, or ``workers`` processes) or ``"ray"`` (one Ray Tune
         trial per run, :func:`~sb3_fed.distributed.ray_tune.run_specs_ray`; the validation and
@@ -952,6 +955,7 @@ def run_experiment(
     if backend not in BACKENDS:
         raise ValueError(f"unknown backend {backend!r}; valid backends: {', '.join(BACKENDS)}")
     experiment = get_experiment(experiment)
+    threshold_mode = experiment.mode(threshold_mode)
     budget = get_budget(budget)
     exp_dir = experiment_dir(out, experiment, threshold_mode)
     if experiment.kind == "system":
@@ -984,7 +988,7 @@ def run_all(
     seeds: int | Sequence[int] | None = None,
     out: str | os.PathLike = "results",
     workers: int = 1,
-    threshold_mode: str = "absolute",
+    threshold_mode: str | None = None,
     progress: bool = True,
     experiments: Iterable[str] | None = None,
     backend: str = "local",
@@ -1042,14 +1046,15 @@ class RunData:
 
 
 def load_manifest(
-    results: str | os.PathLike, experiment: str, threshold_mode: str = "absolute"
+    results: str | os.PathLike, experiment: str, threshold_mode: str | None = None
 ) -> dict[str, Any]:
     """The stored ``experiment.json`` of an experiment; a clear error if it was never run.
 
     :param results: the results folder
     :param experiment: its name
-    :param threshold_mode: ``"absolute"`` or ``"relative"``
+    :param threshold_mode: ``"absolute"``, ``"relative"`` or None (the experiment's own)
     """
+    threshold_mode = get_experiment(experiment).mode(threshold_mode)
     exp_dir = experiment_dir(results, experiment, threshold_mode)
     path = exp_dir / MANIFEST_FILE
     if not path.exists():
@@ -1068,13 +1073,13 @@ def load_manifest(
 
 
 def load_runs(
-    results: str | os.PathLike, experiment: str, threshold_mode: str = "absolute", finished_only: bool = True
+    results: str | os.PathLike, experiment: str, threshold_mode: str | None = None, finished_only: bool = True
 ) -> dict[str, list[RunData]]:
     """The stored runs of an experiment by group (manifest order), seeds in order.
 
     :param results: the results folder
     :param experiment: a training experiment's name
-    :param threshold_mode: ``"absolute"`` or ``"relative"``
+    :param threshold_mode: ``"absolute"``, ``"relative"`` or None (the experiment's own)
     :param finished_only: only runs with ``DONE``
     """
     manifest = load_manifest(results, experiment, threshold_mode)

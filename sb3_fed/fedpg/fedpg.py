@@ -243,6 +243,10 @@ class FederatedPolicyGradient(OnPolicyAlgorithm):
     :param local_learner_kwargs: Keyword arguments of the local learner (``n_steps``, ``learning_rate``,
         ``batch_size``...); ``policy``, ``policy_kwargs``, ``seed``, ``device``, ``verbose`` and
         ``tensorboard_log`` are FedPG's.
+    :param local_learner_n_envs: With a local learner: copies of its node's env each learner steps
+        at once, so one rollout holds ``n_steps`` x ``local_learner_n_envs`` steps (SB3's ``n_envs``).
+        A federation's copies are natively batched (``SAGINVectorEnv``, one numpy step for all, see
+        :class:`~sb3_fed.common.vec_env.BatchedVecEnv`); other node envs go in a ``DummyVecEnv``.
     :param server_learning_rate: With a local learner: step size of the global update
         theta <- theta - eta_s mu (plain SGD), float or schedule; default 1.0, which makes the shared
         layers the mean of the nodes' trained layers (FedAvg).
@@ -295,6 +299,7 @@ class FederatedPolicyGradient(OnPolicyAlgorithm):
         node_seeding: str = "sequential",
         local_learner: type[OnPolicyAlgorithm] | None = None,
         local_learner_kwargs: dict[str, Any] | None = None,
+        local_learner_n_envs: int = 1,
         server_learning_rate: float | Schedule | None = None,
         layer_map: Any = None,
         n_nodes: int | None = None,
@@ -350,12 +355,17 @@ class FederatedPolicyGradient(OnPolicyAlgorithm):
             for name, value in [("local_learner_kwargs", local_learner_kwargs), ("layer_map", layer_map)]:
                 if value is not None:
                     raise ValueError(f"{name} applies to local learners only: pass local_learner=... too")
+            if local_learner_n_envs != 1:
+                raise ValueError(
+                    "local_learner_n_envs applies to local learners only: pass local_learner=... too"
+                )
             if server_learning_rate is not None:
                 raise ValueError(
                     "server_learning_rate applies to local learners only (native FedPG: learning_rate)"
                 )
         else:
             local_learner_kwargs = check_local_learner(local_learner, local_learner_kwargs)
+            local_learner_n_envs = _positive_int(local_learner_n_envs, "local_learner_n_envs")
             server_learning_rate = 1.0 if server_learning_rate is None else server_learning_rate
             _check_rate(server_learning_rate, "server_learning_rate")
             policy = resolve_learner_policy(local_learner, policy)
@@ -415,6 +425,7 @@ class FederatedPolicyGradient(OnPolicyAlgorithm):
         self.node_seeding = node_seeding
         self.local_learner = local_learner
         self.local_learner_kwargs = local_learner_kwargs
+        self.local_learner_n_envs = local_learner_n_envs
         self.server_learning_rate = server_learning_rate
         self.layer_map = layer_map
         self.env_kwargs = env_kwargs
@@ -503,6 +514,8 @@ class FederatedPolicyGradient(OnPolicyAlgorithm):
             self.layer_map,
             self._local_learner_state,
             lambda: self.logger,
+            getattr(self.env, "node_vec_env_fns", None),
+            getattr(self, "local_learner_n_envs", 1),  # models saved before the argument have 1
         )
         self._local_learner_state = self._local_learners.state
         self.policy = self._local_learners.make_global_policy(self.lr_schedule(1))
@@ -542,7 +555,9 @@ class FederatedPolicyGradient(OnPolicyAlgorithm):
         super().set_env(fed_env, force_reset)
         if self._local_learners is not None:
             attach_node_envs(fed_env, env, n_nodes, self.env_kwargs)
-            self._local_learners.set_envs(getattr(fed_env, "node_env_fns", None))
+            self._local_learners.set_envs(
+                getattr(fed_env, "node_env_fns", None), getattr(fed_env, "node_vec_env_fns", None)
+            )
 
     def set_random_seed(self, seed: int | None = None) -> None:
         """

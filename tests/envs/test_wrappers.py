@@ -11,10 +11,12 @@ from gymnasium.utils.env_checker import check_env as gym_check_env
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import sagin_envs  # noqa: F401  (registers SAGIN-Hotspot-v0)
+from sagin_envs import SAGINVectorEnv
 from sagin_envs.wrappers import (
     ACTION_TOLERANCE,
     DiscretizeHybridAction,
     FlattenHybridAction,
+    FlattenHybridVectorAction,
     bins_to_flight,
     flight_to_bins,
     phase_index,
@@ -302,3 +304,61 @@ def test_discretize_bad_actions_raise(action, match):
 def test_discretize_bad_constructor_args_raise(kwargs, match):
     with pytest.raises(ValueError, match=match):
         make(DiscretizeHybridAction, kwargs)
+
+
+# ---------------------------------------------------------------------------
+# FlattenHybridVectorAction: the batched FlattenHybridAction
+# ---------------------------------------------------------------------------
+def test_vector_flatten_spaces_and_rows_match_the_single_wrapper():
+    envs = FlattenHybridVectorAction(SAGINVectorEnv(num_envs=3, **SMALL))
+    single = make(FlattenHybridAction, **SMALL)
+    assert envs.single_action_space == single.action_space == gym.spaces.Box(0.0, 1.0, (6,), np.float32)
+    assert envs.action_space.shape == (3, 6)
+    boxes = np.random.default_rng(0).uniform(0.0, 1.0, size=(3, 6))
+    boxes[0, 2:] = [0.0, 1.0, 0.5, 1 / 14]  # a level, the edges, a tie (0.5 x 7 = 3.5 rounds up)
+    batched = envs.actions(boxes)
+    assert batched["flight"].dtype == np.float32 and batched["ris"].dtype == np.int64
+    for row, box in enumerate(boxes):
+        one = single.action(box)
+        np.testing.assert_array_equal(batched["flight"][row], one["flight"])
+        np.testing.assert_array_equal(batched["ris"][row], one["ris"])
+    np.testing.assert_array_equal(batched["ris"][0], [0, 7, 4, 1])
+
+
+def test_vector_flatten_one_copy_steps_as_the_single_wrapper():
+    """B = 1 and one seed: the batched wrapper steps exactly as the wrapped single env."""
+    envs = FlattenHybridVectorAction(SAGINVectorEnv(num_envs=1, **SMALL, horizon=5))
+    single = make(FlattenHybridAction, **SMALL, horizon=5)
+    obs_v, _ = envs.reset(seed=11)
+    obs_s, _ = single.reset(seed=11)
+    np.testing.assert_array_equal(obs_v[0], obs_s)
+    rng = np.random.default_rng(5)
+    for _ in range(5):
+        box = rng.uniform(0.0, 1.0, size=6).astype(np.float32)
+        obs_v, reward_v, _, trunc_v, _ = envs.step(box[None])
+        obs_s, reward_s, _, trunc_s, _ = single.step(box)
+        np.testing.assert_array_equal(obs_v[0], obs_s)
+        assert reward_v[0] == reward_s and trunc_v[0] == trunc_s
+    assert trunc_s
+
+
+@pytest.mark.parametrize(
+    ("boxes", "match"),
+    [
+        (np.zeros((2, 6)), r"shape \(3, 6\), got \(2, 6\)"),
+        (np.zeros(6), r"shape \(3, 6\), got \(6,\)"),
+        (np.full((3, 6), 1.5), r"\[0, 1\]"),
+        (np.full((3, 6), np.nan), "finite"),
+        ([["a"] * 6] * 3, "numeric"),
+    ],
+)
+def test_vector_flatten_bad_actions_raise(boxes, match):
+    envs = FlattenHybridVectorAction(SAGINVectorEnv(num_envs=3, **SMALL))
+    envs.reset(seed=0)
+    with pytest.raises(ValueError, match=match):
+        envs.step(boxes)
+
+
+def test_vector_flatten_rejects_a_non_hybrid_vector_env():
+    with pytest.raises(ValueError, match="action_space"):
+        FlattenHybridVectorAction(gym.make_vec("CartPole-v1", num_envs=2, vectorization_mode="sync"))

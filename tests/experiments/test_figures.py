@@ -172,3 +172,17 @@ def test_bad_names_and_missing_results(results, tmp_path):
         plot_figure("fig5", results, threshold_mode="relative")
     with pytest.raises(KeyError, match=r"not in metrics\.csv"):
         fig_median_worst(results, "training_comparison", "no_such_column")
+
+
+def test_the_std_inset_goes_where_it_hides_the_fewest_curve_points():
+    from sb3_fed.experiments.figures import INSET_BOXES, _free_corner
+
+    x = np.linspace(0.0, 1.0, 50)
+    rising, flat_low = (x, 10.0 * x, np.full(50, 0.5)), (x, np.ones(50), np.full(50, 0.1))
+    for curves, expected in (([rising], INSET_BOXES[0]), ([flat_low, (x, 10 - 9 * x, 0.1 * x)], INSET_BOXES[1])):
+        fig = Figure()
+        ax = fig.add_subplot()
+        for grid, mean, std in curves:
+            ax.plot(grid, mean)
+            ax.fill_between(grid, mean - std, mean + std)
+        assert _free_corner(ax, curves) == expected

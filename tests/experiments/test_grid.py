@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import re
 
@@ -114,6 +115,51 @@ def test_config_hash_covers_what_changes_results_only():
     for change in (dict(seed=2), dict(e0=2), dict(thresholds=(2.0, 3.0)), dict(env_kwargs={"n_users": 4})):
         assert spec.replace(**change).config_hash() != spec.config_hash(), change
     assert spec.fingerprint()["config_version"] == grid.CONFIG_VERSION
+
+
+@pytest.mark.parametrize("budget", ["paper", "quick", "test"])
+def test_local_learners_step_one_trace_per_copy_and_round(budget):
+    """Budget.learner_envs copies of T steps each: B x T env steps per node and round, one whole
+    trace per copy, B the budget's mean local batch."""
+    b = BUDGETS[budget]
+    horizon = b.env_kwargs.get("horizon", 30)
+    for method in ("ppo-local", "a2c-local"):
+        spec = RunSpec.from_budget(method, budget)
+        assert spec.local_learner_n_envs == b.learner_envs == round(sum(b.local_batch) / 2)
+        assert spec.local_learner_kwargs["n_steps"] == horizon
+        assert spec.local_learner_n_envs * spec.local_learner_kwargs["n_steps"] == b.learner_steps
+    assert RunSpec.from_budget("fedpg-ap", budget).local_learner_n_envs == 1
+
+
+def test_local_learners_default_to_relative_thresholds():
+    """Pseudo-gradients have their own scale: local_learners runs relative unless told otherwise."""
+    assert {n: e.threshold_mode for n, e in EXPERIMENTS.items() if e.threshold_mode != "absolute"} == {
+        "local_learners": "relative"
+    }
+    experiment = EXPERIMENTS["local_learners"]
+    assert (
+        experiment.folder() == "local_learners-relative" and experiment.folder("absolute") == "local_learners"
+    )
+    assert {(s.threshold_mode, s.thresholds) for s in experiment.runs("test")} == {("relative", (0.9, 1.0))}
+    assert {s.thresholds for s in experiment.runs("test", threshold_mode="absolute")} == {(2.5, 3.0)}
+    assert experiment.manifest("test")["threshold_mode"] == "relative"
+    assert EXPERIMENTS["thresholds"].folder() == "thresholds"
+
+
+def test_local_learner_n_envs_is_hashed_for_the_learners_only():
+    ppo = RunSpec.from_budget("ppo-local", "test")
+    assert ppo.replace(local_learner_n_envs=2).config_hash() != ppo.config_hash()
+    native = RunSpec.from_budget("fedpg-ap", "test")
+    assert "local_learner_n_envs" not in native.fingerprint()  # earlier native runs keep their hashes
+    assert RunSpec.from_dict(
+        {k: v for k, v in ppo.to_dict().items() if k != "local_learner_n_envs"}
+    ) == ppo.replace(local_learner_n_envs=1)
+    with pytest.raises(ValueError, match="local_learner_n_envs applies to the local-learner methods only"):
+        native.replace(local_learner_n_envs=4)
+    with pytest.raises(ValueError, match="local_learner_n_envs must be an integer >= 1"):
+        ppo.replace(local_learner_n_envs=0)
+    with pytest.raises(ValueError, match="learner_envs must be >= 1 and divide learner_steps=20, got 3"):
+        dataclasses.replace(BUDGETS["test"], learner_envs=3)
 
 
 def test_config_hash_changes_with_the_config_version(monkeypatch):

@@ -81,6 +81,25 @@ def test_run_then_plot_then_skip(tmp_path, capsys):
     assert "sagin-fed run validation" in capsys.readouterr().err
 
 
+def test_local_learners_run_and_plot_with_relative_thresholds_by_default(tmp_path, capsys):
+    """local_learners declares threshold_mode="relative": run and plot need no --threshold-mode."""
+    out = str(tmp_path)
+    argv = ["run", "local_learners", "--budget", "test", "--seeds", "1", "--out", out, "--no-progress"]
+    assert main(argv) == 0
+    assert f"local_learners: 3 trained -> {tmp_path / 'local_learners-relative'}" in capsys.readouterr().out
+    manifest = json.loads((tmp_path / "local_learners-relative" / "experiment.json").read_text())
+    assert manifest["threshold_mode"] == "relative" and not (tmp_path / "local_learners").exists()
+    config = json.loads(
+        (tmp_path / "local_learners-relative" / "ppo-local_seed0" / "config.json").read_text()
+    )
+    assert config["spec"]["thresholds"] == [0.9, 1.0] and config["spec"]["local_learner_n_envs"] == 4
+    assert main(["plot", "local_learners", "--results", out, "--out", str(tmp_path / "ll.png")]) == 0
+    assert (tmp_path / "ll.png").stat().st_size > 5_000
+    # the absolute variant is still there on request
+    assert main(["plot", "local_learners", "--results", out, "--threshold-mode", "absolute"]) == 2
+    assert "sagin-fed run local_learners" in capsys.readouterr().err
+
+
 def test_a_results_folder_of_another_config_is_refused(tmp_path, capsys):
     out = str(tmp_path)
     assert (

@@ -16,10 +16,12 @@ from stable_baselines3.common.logger import configure
 from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
 from stable_baselines3.common.policies import ActorCriticPolicy
 from stable_baselines3.common.utils import obs_as_tensor
+from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor
 from toy_envs import ToyHybridEnv
 
 from sb3_fed import FedCallback, FedPG
 from sb3_fed.common.hybrid_policy import HybridActorCriticPolicy
+from sb3_fed.common.vec_env import BatchedVecEnv
 from sb3_fed.fedpg.policies import FedPolicy
 from sb3_fed.local_learners import flatten_hybrid_federation, make_layer_map
 
@@ -441,6 +443,11 @@ def test_bad_local_learner_input():
             FedPG("MlpPolicy", "CartPole-v1", n_nodes=2, **{name: value})
     with pytest.raises(ValueError, match="server_learning_rate applies to local learners only"):
         FedPG("MlpPolicy", "CartPole-v1", n_nodes=2, server_learning_rate=1.0)
+    with pytest.raises(ValueError, match="local_learner_n_envs applies to local learners only"):
+        FedPG("MlpPolicy", "CartPole-v1", n_nodes=2, local_learner_n_envs=4)
+    for bad in (0, 2.0, True):
+        with pytest.raises(ValueError, match="local_learner_n_envs must be a positive integer"):
+            _ppo_fedpg(local_learner_n_envs=bad)
 
 
 def test_hybrid_dict_action_needs_the_flatten_wrapper():
@@ -634,6 +641,47 @@ def test_sagin_ppo_local_end_to_end(sagin_federation, tmp_path):
     np.testing.assert_array_equal(loaded.predict(obs, node=3, deterministic=True)[0], action)
     loaded.learn(total_timesteps=100, reset_num_timesteps=False)
     assert loaded.num_timesteps == 300
+
+
+def test_sagin_learners_step_batched_copies_of_their_node(sagin_federation, tmp_path):
+    """local_learner_n_envs=4 on a federation: each learner steps VecMonitor(BatchedVecEnv) of 4
+    natively batched copies of its own hotspot; n_steps = T makes a rollout one episode per copy;
+    save/load continues exactly."""
+    kwargs = dict(local_learner_kwargs=dict(n_steps=10, batch_size=20, n_epochs=1), local_learner_n_envs=4)
+    model = _sagin_fedpg(sagin_federation, **kwargs)
+    for node, learner in enumerate(model._local_learners.learners):
+        assert isinstance(learner.env, VecMonitor) and isinstance(learner.env.venv, BatchedVecEnv)
+        assert learner.env.num_envs == learner.n_envs == 4
+        assert learner.env.venv.env.env.profiles[0] == sagin_federation.profiles[node]
+    model.learn(total_timesteps=2 * 5 * 40)
+    assert model.num_timesteps == 400 and model.num_traces == 2 * 5 * 4  # one trace per copy and round
+    assert model._local_learners.learners[0].rollout_buffer.rewards.shape == (10, 4)
+
+    reference = _sagin_fedpg(sagin_federation, **kwargs)
+    reference.learn(total_timesteps=2 * 5 * 40)
+    reference.learn(total_timesteps=5 * 40, reset_num_timesteps=False)
+    model.save(tmp_path / "batched")
+    loaded = FedPG.load(tmp_path / "batched", env=flatten_hybrid_federation(sagin_federation))
+    assert loaded.local_learner_n_envs == 4
+    loaded.learn(total_timesteps=5 * 40, reset_num_timesteps=False)
+    for p, q in zip(loaded.node_policies.parameters(), reference.node_policies.parameters()):
+        assert th.equal(p, q)
+
+
+def test_node_envs_without_a_batched_factory_go_in_a_dummy_vec_env():
+    model = _ppo_fedpg(
+        local_learner_n_envs=2, local_learner_kwargs=dict(n_steps=16, batch_size=32, n_epochs=1)
+    )
+    learner = model._local_learners.learners[0]
+    assert isinstance(learner.env, DummyVecEnv) and learner.env.num_envs == 2
+    model.learn(total_timesteps=3 * 32)
+    assert model.num_timesteps == 96
+    twin = _ppo_fedpg(
+        local_learner_n_envs=2, local_learner_kwargs=dict(n_steps=16, batch_size=32, n_epochs=1)
+    )
+    twin.learn(total_timesteps=3 * 32)
+    for p, q in zip(model.node_policies.parameters(), twin.node_policies.parameters()):
+        assert th.equal(p, q)
 
 
 @pytest.mark.slow
