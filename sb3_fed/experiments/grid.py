@@ -166,6 +166,12 @@ class Budget:
         ``learner_steps / learner_envs``. B copies of T steps: one whole trace per copy and round
     :param learner_batch: PPO's minibatch size
     :param learner_epochs: PPO's epochs per round
+    :param learner_target_kl: PPO's ``target_kl``: a round's updates stop once the approximate
+        KL divergence from the rollout policy passes 1.5 x this (SB3's remedy for updates that
+        clipping does not hold back). The joint log-likelihood of the 2 + M action dimensions
+        moves fast: without the limit, the 4 paper-budget PPO runs we started all ended in NaN
+        pseudo-gradients within 13-17 rounds (a round's mean approx_kl reached 2.9e7; it was
+        0.9-3.6 in the first round with one env copy per node, so not the batching's doing)
     :param description: one line for ``--help`` and the docs
     """
 
@@ -186,6 +192,7 @@ class Budget:
     learner_envs: int = 65
     learner_batch: int = 195
     learner_epochs: int = 10
+    learner_target_kl: float | None = 0.02
     description: str = ""
 
     def __post_init__(self) -> None:
@@ -200,8 +207,8 @@ class Budget:
 
         One round is one rollout of :attr:`learner_steps` per node (``n_steps`` in each of the
         :attr:`learner_envs` copies, then ``train()``), with the budget's learning rate and the
-        runs' gamma; PPO takes :attr:`learner_batch` and :attr:`learner_epochs`. Not in the
-        paper: chosen to match FedPG's per-epoch sampling.
+        runs' gamma; PPO takes :attr:`learner_batch`, :attr:`learner_epochs` and
+        :attr:`learner_target_kl`. Not in the paper: chosen to match FedPG's per-epoch sampling.
         """
         kwargs: dict[str, Any] = {
             "n_steps": self.learner_steps // self.learner_envs,
@@ -210,6 +217,8 @@ class Budget:
         }
         if learner == "PPO":
             kwargs.update(batch_size=self.learner_batch, n_epochs=self.learner_epochs)
+            if self.learner_target_kl is not None:
+                kwargs["target_kl"] = self.learner_target_kl
         return kwargs
 
     @property

@@ -849,6 +849,10 @@ def run_specs(
 
     def done(result: RunResult) -> None:
         results.append(result)
+        if result.status == "failed":  # said now, not only at the end of a grid of hours
+            first = (result.error or "").splitlines()[0] if result.error else "unknown error"
+            sys.stderr.write(f"{exp_dir.name}/{result.run_id} failed ({first}); the other runs go on\n")
+            sys.stderr.flush()
         if bar is not None:
             bar.set_postfix_str(f"{result.run_id}: {result.status}")
             bar.update(1)

@@ -122,6 +122,24 @@ def test_a_crashed_run_resumes_to_the_same_final_metrics(tmp_path, monkeypatch, 
     assert not (run_dir / "checkpoint.zip").exists() and (run_dir / "DONE").exists()
 
 
+def test_a_failed_run_is_reported_when_it_fails(tmp_path, monkeypatch, capsys):
+    """A grid of hours must not hide a failure until its end: stderr names the run at once."""
+    specs = [_spec(method="fedpg-ap", total_traces=60, experiment="fail", seed=s) for s in (0, 1)]
+
+    def diverge(spec, run_dir, progress=True):
+        raise FloatingPointError(f"{spec.run_id} diverged")
+
+    monkeypatch.setattr(runner, "run_one", diverge)
+    reported = []
+    with pytest.raises(RunFailedError, match="2 of 2 runs failed"):
+        run_specs(specs, tmp_path / "fail", workers=1, progress=False, on_result=lambda r: reported.append(r))
+    err = capsys.readouterr().err
+    assert "fail/fedpg-ap_seed0 failed (FloatingPointError: fedpg-ap_seed0 diverged)" in err
+    assert "the other runs go on" in err
+    assert err.index("fedpg-ap_seed0 failed") < err.index("fedpg-ap_seed1 failed")
+    assert [r.status for r in reported] == ["failed", "failed"]
+
+
 def test_a_finished_run_is_not_recomputed(straight, monkeypatch):
     run_dir = straight["fedpg-ap"]
     before = {p.name: p.stat().st_mtime_ns for p in run_dir.iterdir()}
