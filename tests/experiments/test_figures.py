@@ -179,7 +179,10 @@ def test_the_std_inset_goes_where_it_hides_the_fewest_curve_points():
 
     x = np.linspace(0.0, 1.0, 50)
     rising, flat_low = (x, 10.0 * x, np.full(50, 0.5)), (x, np.ones(50), np.full(50, 0.1))
-    for curves, expected in (([rising], INSET_BOXES[0]), ([flat_low, (x, 10 - 9 * x, 0.1 * x)], INSET_BOXES[1])):
+    for curves, expected in (
+        ([rising], INSET_BOXES[0]),
+        ([flat_low, (x, 10 - 9 * x, 0.1 * x)], INSET_BOXES[1]),
+    ):
         fig = Figure()
         ax = fig.add_subplot()
         for grid, mean, std in curves:
