@@ -152,12 +152,30 @@ def _title(manifest: dict[str, Any], what: str, figure: str | None) -> str:
 
 #: the inset's boxes in axes coordinates, in order of preference: lower right, upper right
 INSET_BOXES = ((0.58, 0.1, 0.38, 0.32), (0.58, 0.58, 0.38, 0.32))
+# the third place for the inset, on the left under the legend (its top follows the legend)
+_LEFT_INSET = (0.08, 0.3, 0.36)  # left, width, height
 
 
-def _free_corner(ax: Any, curves: Sequence[tuple[np.ndarray, np.ndarray, np.ndarray]]) -> tuple[float, ...]:
-    """The box of :data:`INSET_BOXES` that hides the fewest points of the mean +- std bands
-    (the first on a tie), so the inset does not cover the curves' late stage."""
+def _free_corner(
+    ax: Any, curves: Sequence[tuple[np.ndarray, np.ndarray, np.ndarray]], legend: Any = None
+) -> tuple[float, ...]:
+    """The inset's box: of the lower-right and upper-right boxes of :data:`INSET_BOXES` and,
+    given the ``legend``, a box on the left under it, the one that hides the fewest points of the
+    mean +- std bands (the first on a tie), so the inset does not cover the curves' late stage.
+
+    :param ax: the axes, with their final limits
+    :param curves: ``(grid, mean, std)`` per band
+    :param legend: the axes' legend (upper left), drawn already; None: right-hand boxes only
+    """
     (x0, x1), (y0, y1) = ax.get_xlim(), ax.get_ylim()
+    boxes = list(INSET_BOXES)
+    if legend is not None:
+        renderer = ax.figure.canvas.get_renderer()
+        legend_bottom = ax.transAxes.inverted().transform(legend.get_window_extent(renderer))[0, 1]
+        left, width, height = _LEFT_INSET
+        top = legend_bottom - 0.09  # room for the inset's title
+        if top - height >= INSET_BOXES[0][1]:
+            boxes.append((left, top - height, width, height))
 
     def hidden(box: tuple[float, ...]) -> int:
         left, bottom, width, height = box
@@ -170,7 +188,7 @@ def _free_corner(ax: Any, curves: Sequence[tuple[np.ndarray, np.ndarray, np.ndar
                 count += int(np.sum(inside_x & (v >= bottom) & (v <= bottom + height)))
         return count
 
-    return min(INSET_BOXES, key=hidden)
+    return min(boxes, key=hidden)
 
 
 def fig_training_mean_std(
@@ -207,7 +225,8 @@ def fig_training_mean_std(
         )
         ax.fill_between(grid, mean - std, mean + std, color=color, alpha=0.2, linewidth=0)
         curves.append((group, color, grid, mean, std))
-    inset = ax.inset_axes(_free_corner(ax, [(g, m, s) for _, _, g, m, s in curves]))
+    legend = ax.legend(fontsize=7, loc="upper left")
+    inset = ax.inset_axes(_free_corner(ax, [(g, m, s) for _, _, g, m, s in curves], legend))
     for group, color, grid, _, std in curves:
         late = grid >= grid[-1] - manifest["final_traces"]
         inset.plot(grid[late], std[late], color=color, gid=f"std:{group['group']}")
@@ -217,7 +236,6 @@ def fig_training_mean_std(
     ax.set_ylabel(_LABELS.get(column, column))
     ax.set_title(_title(manifest, "mean +- std over runs", figure), fontsize=9)
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=7, loc="upper left")
     fig.tight_layout()
     return fig
 

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from sb3_fed.experiments import figures
@@ -189,3 +190,17 @@ def test_the_std_inset_goes_where_it_hides_the_fewest_curve_points():
             ax.plot(grid, mean)
             ax.fill_between(grid, mean - std, mean + std)
         assert _free_corner(ax, curves) == expected
+
+    # both right-hand boxes cover a curve, the left under the legend is free: the inset goes there
+    fig = Figure()
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot()
+    curves = [(x, np.where(x < 0.5, 0.0, level), np.zeros(50)) for level in (2.0, 7.5)]
+    for grid, mean, _ in curves:
+        ax.plot(grid, mean, label=f"{mean[-1]}")
+    ax.set_ylim(-0.5, 10.5)
+    legend = ax.legend(loc="upper left")
+    assert _free_corner(ax, curves) in INSET_BOXES  # without the legend: the right-hand boxes only
+    left, bottom, width, height = _free_corner(ax, curves, legend)
+    legend_bottom = ax.transAxes.inverted().transform(legend.get_window_extent())[0, 1]
+    assert (left, width) == (0.08, 0.3) and bottom >= 0.1 and bottom + height < legend_bottom
