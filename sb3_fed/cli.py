@@ -258,10 +258,20 @@ def _cmd_plot(args: argparse.Namespace) -> int:
 def _model_and_spec(args: argparse.Namespace) -> tuple[Any, Any, Path]:
     """Load MODEL (a model zip or a run folder) and its RunSpec (config.json beside it, or flags)."""
     from sb3_fed.experiments.grid import RunSpec
-    from sb3_fed.experiments.runner import CONFIG_FILE, MODEL_FILE, model_class, read_run_config
+    from sb3_fed.experiments.runner import (
+        CONFIG_FILE,
+        MODEL_FILE,
+        missing_model_hint,
+        model_class,
+        read_run_config,
+    )
 
     path = Path(args.model)
     if path.is_dir():
+        if not (path / MODEL_FILE).exists() and (path / CONFIG_FILE).exists():
+            raise CliError(
+                f"run folder {args.model} has no {MODEL_FILE}: {missing_model_hint(read_run_config(path))}"
+            )
         path = path / MODEL_FILE
     if not path.exists() and path.with_suffix(".zip").exists():
         path = path.with_suffix(".zip")

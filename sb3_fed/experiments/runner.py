@@ -71,6 +71,7 @@ from sagin_envs.files import atomic_path
 from sb3_fed.callbacks import EpochData, FedCallback
 from sb3_fed.experiments.grid import (
     CONFIG_VERSION,
+    EXPERIMENTS,
     METHODS,
     PAPER_FINAL_TRACES,
     PAPER_TRACES,
@@ -361,7 +362,23 @@ def load_model(run_dir: str | os.PathLike, file: str = MODEL_FILE, env: Any = No
     """
     run_dir = Path(run_dir)
     spec = read_run_config(run_dir)
+    if not (run_dir / file).exists():
+        raise FileNotFoundError(f"{run_dir / file} does not exist: {missing_model_hint(spec)}")
     return model_class(spec.method).load(run_dir / file, env=env, device="cpu"), spec
+
+
+def missing_model_hint(spec: RunSpec) -> str:
+    """Why a finished run can lack its model, and how to get one (for error messages)."""
+    command = (
+        f"sagin-fed run {spec.experiment} --budget {spec.budget} --out NEW_DIR"
+        if spec.experiment in EXPERIMENTS
+        else "sagin-fed train with the run's settings"
+    )
+    return (
+        "models are not stored with committed results (config.json, metrics.csv and DONE are); "
+        f"train the run on this machine: {command} (on another machine float rounding differs, so the "
+        "new run will not repeat the stored metrics exactly)"
+    )
 
 
 # --- the run folder ------------------------------------------------------------------------
@@ -1130,6 +1147,7 @@ __all__ = [
     "make_run_federation",
     "metric_columns",
     "metrics_row",
+    "missing_model_hint",
     "model_class",
     "read_metrics",
     "read_run_config",

@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import json
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -138,6 +139,16 @@ def test_a_failed_run_is_reported_when_it_fails(tmp_path, monkeypatch, capsys):
     assert "the other runs go on" in err
     assert err.index("fedpg-ap_seed0 failed") < err.index("fedpg-ap_seed1 failed")
     assert [r.status for r in reported] == ["failed", "failed"]
+
+
+def test_loading_a_missing_model_names_the_command_that_makes_it(straight, tmp_path):
+    bare = tmp_path / "fedpg-ap_seed0"
+    bare.mkdir()
+    shutil.copy(straight["fedpg-ap"] / "config.json", bare / "config.json")
+    with pytest.raises(FileNotFoundError, match=r"model\.zip does not exist: models are not stored"):
+        runner.load_model(bare)
+    spec = _spec(experiment="training_comparison")
+    assert "sagin-fed run training_comparison --budget test --out NEW_DIR" in runner.missing_model_hint(spec)
 
 
 def test_a_finished_run_is_not_recomputed(straight, monkeypatch):

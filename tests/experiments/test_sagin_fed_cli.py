@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import shutil
 import sys
 
 import pytest
@@ -156,6 +157,19 @@ def test_evaluate_a_run(trained, tmp_path, capsys):
     data = json.loads(report.read_text())
     assert set(data["results"]) == {"fedpg-ap", "random", "aligned-hover", "csi-oracle"}
     assert data["results"]["fedpg-ap"]["all"]["n_runs"] == 3 * 4
+
+
+def test_a_run_folder_without_its_model_says_why(trained, tmp_path, capsys):
+    """Committed results hold no models: evaluate says so instead of a bare 'not found'."""
+    bare = tmp_path / "bare"
+    bare.mkdir()
+    for name in ("config.json", "metrics.csv", "DONE"):
+        shutil.copy(trained / name, bare / name)
+    capsys.readouterr()
+    assert main(["evaluate", str(bare), "--runs", "2"]) == 2
+    err = capsys.readouterr().err
+    assert "has no model.zip" in err and "models are not stored with committed results" in err
+    assert "sagin-fed train" in err  # a `train` run belongs to no experiment of the grid
 
 
 def test_render_a_node(trained, tmp_path, capsys):
