@@ -5,7 +5,9 @@ The setting of the ``ppo-local`` / ``a2c-local`` runs at the paper budget: 5 hot
 paper's env (M = 120, C = 50, T = 30), ``HybridMlpPolicy`` 1024-512-256, relative thresholds
 (0.9, 1.0), 1,950 env steps per node and round, either as one copy of ``n_steps`` = 1,950
 (``DummyVecEnv``, the SB3 default) or as 65 copies of ``n_steps`` = 30 (``BatchedVecEnv`` over
-one ``SAGINVectorEnv``, the budget's ``learner_envs``); PPO with minibatches of 195 and 10 epochs.
+one ``SAGINVectorEnv``, the budget's ``learner_envs``); PPO with minibatches of 195 and all 10
+epochs: no ``target_kl`` here, so the update cost per round is fixed (the runs' ``target_kl=0.02``
+ends a round after its first epoch, which no benchmark can fix in advance).
 
 Prints a table, then one JSON line with the figures. ``--quick`` times A2C only.
 """
