@@ -867,7 +867,7 @@ def run_specs(
     def done(result: RunResult) -> None:
         results.append(result)
         if result.status == "failed":  # said now, not only at the end of a grid of hours
-            first = (result.error or "").splitlines()[0] if result.error else "unknown error"
+            first = result.error.splitlines()[0] if result.error else "unknown error"
             sys.stderr.write(f"{exp_dir.name}/{result.run_id} failed ({first}); the other runs go on\n")
             sys.stderr.flush()
         if bar is not None:
