@@ -334,6 +334,7 @@ def _cmd_tune(args: argparse.Namespace) -> int:
         eval_runs=args.eval_runs,
         final_eval_runs=args.final_eval_runs,
         n_startup_trials=args.startup_trials,
+        prune_share=args.prune_share,
     )
     if args.backend == "ray":
         if args.workers != 1 or args.storage:
@@ -678,12 +679,13 @@ def build_parser() -> argparse.ArgumentParser:
 
     tune = commands.add_parser(
         "tune",
-        help="hyperparameter study of one method (Optuna TPE, pruned on validation), resumable",
+        help="hyperparameter study of one method (Optuna TPE, pruned on whole seeds), resumable",
         formatter_class=formatter,
         description="Tune METHOD with one head and one credit on the tuning seeds (docs/tuning.md): each "
         "trial trains one run per seed, validated deterministic every --eval-every traces on --eval-runs "
-        "fresh environments per node (a median pruner stops the weak trials); its value is the mean over "
-        "seeds of the final validated rate (kbps). The study is stored in SQLite (OUT/STUDY/study.db): "
+        "fresh environments per node; its value is the mean over seeds of the final validated rate (kbps). "
+        "After each seed but the last, a trial whose mean final rate so far is below --prune-share times the "
+        "best trial's over the same seeds is pruned. The study is stored in SQLite (OUT/STUDY/study.db): "
         "rerunning the same command resumes it. The best settings go to OUT/STUDY/best.yml and are merged "
         "into --into, which `--hparams PATH` reads. Seeds below 100 (the evaluation grid's) are refused.",
     )
@@ -712,7 +714,15 @@ def build_parser() -> argparse.ArgumentParser:
     tune.add_argument(
         "--final-eval-runs", type=positive_int, default=10, help="fresh envs per node, final validation (10)"
     )
-    tune.add_argument("--startup-trials", type=non_negative_int, default=4, help="trials before pruning (4)")
+    tune.add_argument(
+        "--startup-trials", type=non_negative_int, default=4, help="complete trials before pruning (4)"
+    )
+    tune.add_argument(
+        "--prune-share",
+        type=float,
+        default=0.5,
+        help="prune below this share of the best trial's mean over the same seeds, in (0, 1] (0.5)",
+    )
     tune.add_argument("--out", default="tuning", help="tuning folder (default tuning)")
     tune.add_argument("--storage", help="Optuna storage URL (default sqlite:///OUT/STUDY/study.db)")
     tune.add_argument("--into", help="hyperparameter file to merge the best settings into")

@@ -1,4 +1,4 @@
-"""The hyperparameter study (``sagin-fed tune``, docs/tuning.md): Optuna TPE, pruned on validation.
+"""The hyperparameter study (``sagin-fed tune``, docs/tuning.md): Optuna TPE, pruned on whole seeds.
 
 One *study* tunes one method with one head and one credit (:class:`StudyConfig`): each trial
 samples the settings the paper leaves open (:func:`sample_params`), trains the method on every
@@ -7,11 +7,13 @@ is scored by the deterministic policy's validated rate (:func:`objective_value`)
 
 - every ``eval_every`` traces, each node's policy plays ``eval_runs`` fresh environments of its
   hotspot (:func:`sb3_fed.evaluation.validate_federation`, seed :data:`TUNING_VALIDATION_SEED`);
-  the mean rate (kbps) is reported to Optuna at step ``seed index x points + point``, the same
-  step for every trial, and a trial below the median of the earlier ones there is pruned
-  (``MedianPruner``);
+  the mean rate (kbps) is stored (``tune_validation.csv``) and reported to Optuna at step
+  ``seed index x points + point`` (the trial's learning curve, shown by any Optuna dashboard);
 - at the end of each seed's run the final model is validated on ``final_eval_runs``
-  environments per node; the trial's value is the mean over its seeds.
+  environments per node; the trial's value is the mean over its seeds. After each seed but the
+  last, :class:`~sb3_fed.experiments.pruning.ShareOfBestPruner` judges the trial on the final
+  rates of the seeds it has finished (user attribute ``seed_rates``): the periodic validations
+  do not predict a run's end, so they never prune.
 
 Why this objective: what the paper reports and what our acceptance asks (Fig. 13) is the
 validated rate of the trained deterministic policy on fresh environments, and the sampled
@@ -28,13 +30,14 @@ At the end the best trial's settings are written as a hyperparameter file
 (``OUT/STUDY/best.yml``, merged into ``--into``) that ``--hparams PATH`` reads.
 
 ``backend="ray"`` runs the same trials on Ray Tune (:func:`run_study_ray`): Tune's
-``OptunaSearch`` (TPE) and the ``ASHAScheduler`` on the same periodic validation.
+``OptunaSearch`` (TPE) and the ``ASHAScheduler`` on the same whole-seed steps.
 """
 
 from __future__ import annotations
 
 import csv
 import dataclasses
+import functools
 import json
 import math
 import multiprocessing
@@ -48,7 +51,7 @@ from typing import Any
 import numpy as np
 
 from sagin_envs.files import atomic_path
-from sb3_fed.common.checks import check_choice, check_int, check_positive_int
+from sb3_fed.common.checks import check_choice, check_float, check_int, check_positive_int
 from sb3_fed.common.constants import PAPER_THRESHOLDS
 from sb3_fed.experiments import hparams as hp
 from sb3_fed.experiments.grid import CREDITS, METHODS, RELATIVE_THRESHOLDS, RunSpec, get_budget
@@ -63,6 +66,8 @@ VALIDATION_FILE = "tune_validation.csv"
 #: the run's final validation (``final_eval_runs`` environments per node), the trial's value per seed
 FINAL_VALIDATION_FILE = "tune_final.json"
 STUDY_FILE = "study.json"
+#: user attribute of a trial: its final rates (kbps) of the seeds it has finished, in seed order
+SEED_RATES_ATTR = "seed_rates"
 BEST_FILE = "best.yml"
 
 
@@ -84,7 +89,10 @@ class StudyConfig:
     :param eval_every: traces between periodic validations (default: a sixth of the budget)
     :param eval_runs: fresh environments per node in a periodic validation (>= 2)
     :param final_eval_runs: fresh environments per node in a run's final validation (>= 2)
-    :param n_startup_trials: trials before the pruner prunes (``MedianPruner``)
+    :param n_startup_trials: complete trials before the pruner prunes
+    :param prune_share: a trial is pruned after a seed when its mean final rate is below this
+        share of the best finished trial's over the same seeds
+        (:class:`~sb3_fed.experiments.pruning.ShareOfBestPruner`), in (0, 1]
     :param sampler_seed: seed of the TPE sampler
     """
 
@@ -98,6 +106,7 @@ class StudyConfig:
     eval_runs: int = 4
     final_eval_runs: int = 10
     n_startup_trials: int = 4
+    prune_share: float = 0.5
     sampler_seed: int = 0
 
     def __post_init__(self) -> None:
@@ -132,6 +141,7 @@ class StudyConfig:
         set_(self, "eval_runs", check_int("eval_runs", self.eval_runs, low=2))
         set_(self, "final_eval_runs", check_int("final_eval_runs", self.final_eval_runs, low=2))
         set_(self, "n_startup_trials", check_int("n_startup_trials", self.n_startup_trials, low=0))
+        set_(self, "prune_share", check_float("prune_share", self.prune_share, 0.0, 1.0, low_open=True))
 
     @property
     def name(self) -> str:
@@ -143,7 +153,7 @@ class StudyConfig:
 
     @property
     def points(self) -> int:
-        """Periodic validations per run (the pruner's steps per seed)."""
+        """Periodic validations per run (Optuna's reporting steps per seed)."""
         return get_budget(self.budget).total_traces // self.eval_every
 
     def to_dict(self) -> dict[str, Any]:
@@ -391,6 +401,7 @@ def run_trial(
     group: str,
     study_dir: Path,
     report: Callable[[float, int], None],
+    judge: Callable[[list[float]], None] | None = None,
 ) -> float:
     """Train a trial's runs (one per tuning seed, in order) and return its objective.
 
@@ -398,10 +409,11 @@ def run_trial(
     :param params: the trial's values
     :param group: its run folders' group
     :param study_dir: ``OUT/STUDY``
-    :param report: periodic ``(rate_kbps, step)`` reports (may raise to prune)
+    :param report: periodic ``(rate_kbps, step)`` reports
+    :param judge: called after each seed with the final rates so far (kbps, seed order); may
+        raise to stop the trial (pruning)
     :return: the mean over seeds of the final validated rate (kbps)
     """
-    from sb3_fed.experiments.models import load_model, make_run_federation
     from sb3_fed.experiments.training import run_one
 
     finals = []
@@ -410,15 +422,59 @@ def run_trial(
         run_dir = study_dir / spec.run_id
         callback = make_validation_callback(spec, run_dir, config, report, index * config.points)
         run_one(spec, run_dir, callbacks=[callback])
-        callback.replay()  # a retried trial's finished runs: their validations count for pruning too
-        model, _ = load_model(run_dir)
-        rate, nodes = _validated_rate(model, make_run_federation(spec), config.final_eval_runs)
-        record = {"rate_kbps": rate, "eval_runs": config.final_eval_runs, "seed": TUNING_VALIDATION_SEED}
-        record |= {f"rate_kbps_node_{n}": value for n, value in enumerate(nodes)}
-        with atomic_path(run_dir / FINAL_VALIDATION_FILE) as tmp:
-            tmp.write_text(json.dumps(record, indent=2) + "\n")
-        finals.append(rate)
+        callback.replay()  # a retried trial's finished runs: their learning curves are reported too
+        finals.append(_final_rate(spec, run_dir, config))
+        if judge is not None:
+            judge(list(finals))
     return objective_value(finals)
+
+
+def _final_rate(spec: RunSpec, run_dir: Path, config: StudyConfig) -> float:
+    """A finished run's final validation (``tune_final.json``): the stored one if it was made alike."""
+    from sb3_fed.experiments.models import load_model, make_run_federation
+
+    stored = _stored_final(run_dir)
+    if stored is not None and stored.get("eval_runs") == config.final_eval_runs:
+        return float(stored["rate_kbps"])
+    model, _ = load_model(run_dir)
+    rate, nodes = _validated_rate(model, make_run_federation(spec), config.final_eval_runs)
+    record = {"rate_kbps": rate, "eval_runs": config.final_eval_runs, "seed": TUNING_VALIDATION_SEED}
+    record |= {f"rate_kbps_node_{n}": value for n, value in enumerate(nodes)}
+    with atomic_path(run_dir / FINAL_VALIDATION_FILE) as tmp:
+        tmp.write_text(json.dumps(record, indent=2) + "\n")
+    return rate
+
+
+def _stored_final(run_dir: Path) -> dict[str, Any] | None:
+    path = run_dir / FINAL_VALIDATION_FILE
+    if not path.exists():
+        return None
+    record = json.loads(path.read_text())
+    return record if record.get("seed") == TUNING_VALIDATION_SEED else None
+
+
+def trial_seed_rates(trial: Any, config: StudyConfig, study_dir: Path) -> list[float]:
+    """A trial's final rates (kbps) of the seeds it has finished, in seed order (what the pruner judges).
+
+    The user attribute ``seed_rates`` where the trial has it; else (trials of a study begun before
+    it was kept) its run folders' ``tune_final.json``, up to the first seed without one.
+
+    :param trial: an Optuna trial of the study (frozen)
+    :param config: the study
+    :param study_dir: ``OUT/STUDY``
+    """
+    if SEED_RATES_ATTR in trial.user_attrs:
+        return [float(rate) for rate in trial.user_attrs[SEED_RATES_ATTR]]
+    group = trial.user_attrs.get("run_group")
+    rates: list[float] = []
+    if group is None:
+        return rates
+    for seed in config.seeds:
+        stored = _stored_final(study_dir / f"{group}_seed{seed}")
+        if stored is None or stored.get("eval_runs") != config.final_eval_runs:
+            break
+        rates.append(float(stored["rate_kbps"]))
+    return rates
 
 
 def objective_value(final_rates: Sequence[float]) -> float:
@@ -462,11 +518,17 @@ def load_study(config: StudyConfig, study_dir: Path, storage: str | None = None,
     :return: the Optuna study
     """
     optuna = _import_optuna()
+    from sb3_fed.experiments.pruning import ShareOfBestPruner
+
     study = optuna.create_study(
         study_name=config.name,
         storage=storage_url(study_dir, storage),
         direction="maximize",
-        pruner=optuna.pruners.MedianPruner(n_startup_trials=config.n_startup_trials, n_warmup_steps=0),
+        pruner=ShareOfBestPruner(
+            lambda trial: trial_seed_rates(trial, config, study_dir),
+            config.prune_share,
+            config.n_startup_trials,
+        ),
         load_if_exists=True,
     )
     held = len(study.get_trials(deepcopy=False))
@@ -547,15 +609,21 @@ def _worker(
             if step not in seen:  # a resumed run reports its stored validations again
                 seen.add(step)
                 trial.report(value, step)
-            if trial.should_prune():
-                raise optuna.TrialPruned(f"validated {value:.4g} kbps at step {step}")
+
+        def judge(rates: list[float], trial: Any = trial) -> None:
+            trial.set_user_attr(SEED_RATES_ATTR, rates)
+            if len(rates) < len(config.seeds) and trial.should_prune():
+                raise optuna.TrialPruned(
+                    f"{np.mean(rates):.4g} kbps over its first {len(rates)} seeds, below "
+                    f"{config.prune_share:g} x the best trial's"
+                )
 
         def say(what: str, trial: Any = trial) -> None:
             if progress:
                 print(f"{config.name}: trial {trial.number} {what}", flush=True)
 
         try:
-            value = run_trial(config, params, group, Path(study_dir), report)
+            value = run_trial(config, params, group, Path(study_dir), report, judge)
         except optuna.TrialPruned as pruned:
             study.tell(trial, state=optuna.trial.TrialState.PRUNED)
             say(f"pruned ({pruned})")
@@ -725,7 +793,7 @@ def _read_comments(path: Path) -> dict[str, str]:
 
 
 def _ray_trainable(params: dict[str, Any], config_dict: dict[str, Any], study_dir: str) -> None:
-    """One trial as a Ray Tune function trainable (reports ``rate_kbps`` at each ``step``)."""
+    """One trial as a Ray Tune function trainable (reports ``rate_kbps``, the mean over its ``seeds`` so far)."""
     import torch
     from ray import tune
 
@@ -733,17 +801,27 @@ def _ray_trainable(params: dict[str, Any], config_dict: dict[str, Any], study_di
     config = StudyConfig(**{**config_dict, "seeds": tuple(config_dict["seeds"])})
     group = f"ray-{tune.get_context().get_trial_id()}"
 
-    def report(value: float, step: int) -> None:
-        tune.report({"rate_kbps": value, "step": step + 1})
+    def judge(rates: list[float]) -> None:  # ASHA compares trials on whole seeds, like the local pruner
+        value = objective_value(rates)
+        final = {"objective": value} if len(rates) == len(config.seeds) else {}
+        tune.report({"rate_kbps": value, "seeds": len(rates)} | final)
 
-    value = run_trial(config, params, group, Path(study_dir), report)
-    tune.report({"rate_kbps": value, "step": len(config.seeds) * config.points + 1, "objective": value})
+    run_trial(config, params, group, Path(study_dir), lambda value, step: None, judge)
+
+
+def _ray_space(trial: Any, config: StudyConfig) -> None:
+    """The define-by-run space of ``OptunaSearch``: :func:`sample_params` (it must return None)."""
+    sample_params(trial, config)
 
 
 def run_study_ray(
     config: StudyConfig, out: str | os.PathLike = "tuning", address: str | None = None
 ) -> dict[str, Any]:
     """The study on Ray Tune: ``OptunaSearch`` (TPE, define-by-run :func:`sample_params`) and ASHA.
+
+    ASHA's rungs are whole seeds (``time_attr="seeds"``, reduction factor 2): after each seed
+    but the last, a trial in the lower half of its rung stops. It is a harder rule than the local
+    backend's share of the best, as Tune ships it.
 
     Tune's state lives in ``OUT/STUDY/.ray``; running the same command again restores it
     (``Tuner.restore(..., resume_errored=True)``). The runs are the same run folders as the
@@ -774,13 +852,14 @@ def run_study_ray(
             tuner = tune.Tuner.restore(str(path), trainable, resume_errored=True)
         else:
             searcher = OptunaSearch(
-                space=lambda trial: sample_params(trial, config) and None,
+                space=functools.partial(_ray_space, config=config),  # Tune pickles its searcher
                 metric="rate_kbps",
                 mode="max",
                 sampler=optuna.samplers.TPESampler(seed=config.sampler_seed),
             )
-            max_t = len(config.seeds) * config.points + 1
-            scheduler = ASHAScheduler(time_attr="step", max_t=max_t, grace_period=1, reduction_factor=3)
+            scheduler = ASHAScheduler(
+                time_attr="seeds", max_t=len(config.seeds), grace_period=1, reduction_factor=2
+            )
             tuner = tune.Tuner(
                 trainable,
                 tune_config=tune.TuneConfig(
@@ -832,5 +911,6 @@ __all__ = [
     "run_trial",
     "sample_params",
     "storage_url",
+    "trial_seed_rates",
     "trial_spec",
 ]

@@ -222,3 +222,33 @@ def test_the_local_runner_never_imports_ray(tmp_path):
     assert done.returncode == 0, done.stderr[-3000:]
     assert done.stdout.splitlines()[-1] == "[]"
     assert not (tmp_path / "initial_partition" / ".ray").exists()
+
+
+def test_tune_on_ray_prunes_on_whole_seeds_and_writes_the_best_file(ray_cluster, tmp_path):
+    """`sagin-fed tune --backend ray`: Tune's TPE and ASHA over seeds, the local backend's run folders."""
+    pytest.importorskip("optuna")
+    from sb3_fed.experiments import hparams as hp
+    from sb3_fed.experiments.tuning import StudyConfig, run_study_ray
+
+    config = StudyConfig(
+        method="fedpg-ap", budget="test", seeds=(100, 101), n_trials=2, eval_every=20, final_eval_runs=3
+    )
+    summary = run_study_ray(config, tmp_path)
+    study_dir = tmp_path / config.name
+    assert summary["trials"] == 2
+    groups = sorted({p.name.rsplit("_seed", 1)[0] for p in study_dir.glob("ray-*_seed100")})
+    assert len(groups) == 2
+    values = []
+    for group in groups:  # seed 100 always trained; seed 101 unless ASHA stopped the trial there
+        finals = [
+            json.loads((study_dir / f"{group}_seed{seed}" / "tune_final.json").read_text())["rate_kbps"]
+            for seed in (100, 101)
+            if (study_dir / f"{group}_seed{seed}" / "tune_final.json").exists()
+        ]
+        assert 1 <= len(finals) <= 2
+        if len(finals) == 2:
+            values.append(float(np.mean(finals)))
+    assert values, "ASHA stops at most the lower half of a rung: one trial finishes both seeds"
+    assert summary["best_value_kbps"] == pytest.approx(max(values), rel=1e-12)
+    loaded = hp.load(study_dir / "best.yml")
+    assert hp.settings_for(loaded, "test")["fedpg-ap"]["output_activation"] == "sigmoid"

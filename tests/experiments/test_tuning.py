@@ -14,9 +14,12 @@ import pytest
 
 optuna = pytest.importorskip("optuna")
 
+from optuna.trial import TrialState, create_trial  # noqa: E402
+
 from sb3_fed.experiments import hparams as hp  # noqa: E402
 from sb3_fed.experiments.results import DONE_FILE, METRICS_FILE, read_metrics  # noqa: E402
 from sb3_fed.experiments.tuning import (  # noqa: E402
+    TUNING_VALIDATION_SEED,
     StudyConfig,
     baseline_params,
     draw_params,
@@ -24,6 +27,7 @@ from sb3_fed.experiments.tuning import (  # noqa: E402
     recover_stale,
     run_study,
     run_trial,
+    trial_seed_rates,
     trial_spec,
 )
 
@@ -114,15 +118,62 @@ def test_new_study_runs_the_baseline_first(tmp_path, capsys):
 
 
 def test_a_finished_run_reports_its_stored_validations_again(tmp_path):
-    """A retried trial reaching a run that is already DONE reports that run's validations (pruning needs them)."""
+    """A retried trial reaching a run that is already DONE reports its learning curve and its stored final."""
     config = _config()
     params = baseline_params(_config(head="linear"))[1]
     first: list[tuple[int, float]] = []
     again: list[tuple[int, float]] = []
-    value = run_trial(config, params, "trial0000", tmp_path, lambda v, step: first.append((step, v)))
+    judged: list[list[float]] = []
+    value = run_trial(
+        config, params, "trial0000", tmp_path, lambda v, step: first.append((step, v)), judged.append
+    )
     assert [step for step, _ in first] == [0, 1, 2, 3]
+    assert judged == [[value]]  # one seed: judged once, on its final rate
+    # the model's checkpoint is not committed with a study's results: the stored final stands for it
+    (tmp_path / "trial0000_seed100" / "model.zip").unlink()
     assert run_trial(config, params, "trial0000", tmp_path, lambda v, step: again.append((step, v))) == value
     assert again == first
+
+
+def test_seed_rates_of_a_trial_without_the_attribute_come_from_its_run_folders(tmp_path):
+    config = _config(seeds=(100, 101, 102))
+    for seed, rate, runs in ((100, 500.0, 3), (101, 250.0, 3), (102, 9.0, 4)):
+        run_dir = tmp_path / f"trial0003_seed{seed}"
+        run_dir.mkdir()
+        record = {"rate_kbps": rate, "eval_runs": runs, "seed": TUNING_VALIDATION_SEED}
+        (run_dir / "tune_final.json").write_text(json.dumps(record))
+    old = create_trial(state=TrialState.COMPLETE, value=1.0, user_attrs={"run_group": "trial0003"})
+    # seed 102 was validated on 4 environments, not the study's 3: not this study's value
+    assert trial_seed_rates(old, config, tmp_path) == [500.0, 250.0]
+    new = create_trial(state=TrialState.COMPLETE, value=1.0, user_attrs={"seed_rates": [7, 8, 9]})
+    assert trial_seed_rates(new, config, tmp_path) == [7.0, 8.0, 9.0]
+    assert trial_seed_rates(create_trial(state=TrialState.COMPLETE, value=1.0), config, tmp_path) == []
+
+
+def test_a_trial_far_behind_after_its_first_seed_is_pruned(tmp_path):
+    """After the startup trials, a trial below half the best mean over its finished seeds stops there."""
+    config = _config(seeds=(100, 101), n_trials=5, n_startup_trials=2)
+    study_dir = tmp_path / config.name
+    study_dir.mkdir()
+    study = load_study(config, study_dir)
+    for _ in range(2):  # two complete trials far above what the test budget reaches
+        study.add_trial(
+            create_trial(state=TrialState.COMPLETE, value=1e6, user_attrs={"seed_rates": [1e6, 1e6]})
+        )
+    run_study(config, tmp_path, progress=False)
+    study = load_study(config, study_dir)
+    trials = study.get_trials(deepcopy=False)
+    assert [t.state.name for t in trials] == ["COMPLETE"] * 2 + ["PRUNED"] * 3
+    for trial in trials[2:]:
+        assert len(trial.user_attrs["seed_rates"]) == 1  # judged after its first seed
+        assert (study_dir / f"trial{trial.number:04d}_seed100" / DONE_FILE).exists()
+        assert not (study_dir / f"trial{trial.number:04d}_seed101").exists()  # never trained
+        assert len(trial.intermediate_values) == 4  # its learning curve: the first seed's 4 validations
+
+
+def test_bad_prune_share_is_refused():
+    with pytest.raises(ValueError, match=r"prune_share must be a number in \(0, 1\], got 0"):
+        _config(prune_share=0)
 
 
 def test_study_writes_runs_and_a_loadable_file(tmp_path):
