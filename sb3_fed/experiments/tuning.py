@@ -433,8 +433,8 @@ def _final_rate(spec: RunSpec, run_dir: Path, config: StudyConfig) -> float:
     """A finished run's final validation (``tune_final.json``): the stored one if it was made alike."""
     from sb3_fed.experiments.models import load_model, make_run_federation
 
-    stored = _stored_final(run_dir)
-    if stored is not None and stored.get("eval_runs") == config.final_eval_runs:
+    stored = _stored_final(run_dir, config)
+    if stored is not None:
         return float(stored["rate_kbps"])
     model, _ = load_model(run_dir)
     rate, nodes = _validated_rate(model, make_run_federation(spec), config.final_eval_runs)
@@ -445,12 +445,14 @@ def _final_rate(spec: RunSpec, run_dir: Path, config: StudyConfig) -> float:
     return rate
 
 
-def _stored_final(run_dir: Path) -> dict[str, Any] | None:
+def _stored_final(run_dir: Path, config: StudyConfig) -> dict[str, Any] | None:
+    """The run's stored final validation if it was made as ``config`` makes it (seed, environments)."""
     path = run_dir / FINAL_VALIDATION_FILE
     if not path.exists():
         return None
     record = json.loads(path.read_text())
-    return record if record.get("seed") == TUNING_VALIDATION_SEED else None
+    alike = record.get("seed") == TUNING_VALIDATION_SEED and record.get("eval_runs") == config.final_eval_runs
+    return record if alike else None
 
 
 def trial_seed_rates(trial: Any, config: StudyConfig, study_dir: Path) -> list[float]:
@@ -470,8 +472,8 @@ def trial_seed_rates(trial: Any, config: StudyConfig, study_dir: Path) -> list[f
     if group is None:
         return rates
     for seed in config.seeds:
-        stored = _stored_final(study_dir / f"{group}_seed{seed}")
-        if stored is None or stored.get("eval_runs") != config.final_eval_runs:
+        stored = _stored_final(study_dir / f"{group}_seed{seed}", config)  # RunSpec.run_id's layout
+        if stored is None:
             break
         rates.append(float(stored["rate_kbps"]))
     return rates
@@ -614,7 +616,7 @@ def _worker(
             trial.set_user_attr(SEED_RATES_ATTR, rates)
             if len(rates) < len(config.seeds) and trial.should_prune():
                 raise optuna.TrialPruned(
-                    f"{np.mean(rates):.4g} kbps over its first {len(rates)} seeds, below "
+                    f"{objective_value(rates):.4g} kbps over its first {len(rates)} seeds, below "
                     f"{config.prune_share:g} x the best trial's"
                 )
 
