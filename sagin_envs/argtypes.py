@@ -15,6 +15,11 @@ def non_negative_int(text: str) -> int:
     return _int_at_least(text, 0)
 
 
+def at_least_two(text: str) -> int:
+    """An integer >= 2 (validation runs: a spread needs two), or an argparse error that says so."""
+    return _int_at_least(text, 2)
+
+
 def _int_at_least(text: str, minimum: int) -> int:
     try:
         value = int(text)

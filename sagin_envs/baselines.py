@@ -108,11 +108,19 @@ class AlignedHoverPolicy(_ReferencePolicy):
     :param env: a ``SAGIN-Hotspot-v0`` env or a :class:`SAGINVectorEnv` (batched actions)
     """
 
-    def __call__(self, obs: np.ndarray, info: dict[str, Any] | None = None) -> dict[str, np.ndarray]:
+    def centroid_offset(self, obs: np.ndarray) -> np.ndarray:
+        """The horizontal vector from the UAV to the centroid of the slot's served users.
+
+        :param obs: an observation, or a batch of them
+        :return: (B, 2) in metres; the served users are the active ones, or all when none is
+        """
         uav, users, active = self._state(obs)
         served = _served(active)
         centroid = (users[..., :2] * served[..., None]).sum(axis=1) / served.sum(axis=1, keepdims=True)
-        offset = centroid - uav[:, :2]
+        return centroid - uav[:, :2]
+
+    def __call__(self, obs: np.ndarray, info: dict[str, Any] | None = None) -> dict[str, np.ndarray]:
+        offset = self.centroid_offset(obs)
         distance = np.linalg.norm(offset, axis=-1)
         yaw = np.mod(np.arctan2(offset[:, 1], offset[:, 0]) / (2.0 * np.pi), 1.0)
         step = np.minimum(distance, self.config.v_max) / self.config.v_max if self.config.v_max > 0 else 0.0

@@ -37,9 +37,10 @@ import textwrap
 from collections.abc import Sequence
 from dataclasses import fields
 from pathlib import Path
+from statistics import fmean
 from typing import Any
 
-from sagin_envs.argtypes import non_negative_int, positive_int
+from sagin_envs.argtypes import at_least_two, non_negative_int, positive_int
 from sb3_fed.common.constants import THRESHOLD_MODES
 from sb3_fed.experiments.backends import BACKENDS
 from sb3_fed.experiments.grid import (
@@ -463,6 +464,56 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_decompose(args: argparse.Namespace) -> int:
+    # deferred: torch and SB3 (start-up time)
+    from sagin_envs.files import atomic_path
+    from sb3_fed.decomposition import ROWS, decompose_federation
+    from sb3_fed.evaluation import model_policy
+    from sb3_fed.experiments.models import make_run_federation
+
+    model, spec, path = _model_and_spec(args)
+    federation = make_run_federation(spec)
+    if model.n_nodes != federation.n_nodes:
+        raise CliError(
+            f"the model has {model.n_nodes} nodes, the federation {federation.n_nodes}: pass --n-hotspots"
+        )
+    nodes = decompose_federation(
+        lambda n: model_policy(model, node=n), federation, n_runs=args.runs, seed=args.seed
+    )
+    names = [name for name, *_ in ROWS]
+    print(
+        f"{path}: {spec.method_label}, deterministic, {args.runs} fresh environments per node, seed {args.seed}; "
+        "mean rate (kbps) with each half of the action from the policy or from aligned-hover"
+    )
+    print(
+        "| node | "
+        + " | ".join(names)
+        + " | phase coherence | distance to users, last slot: learned / aligned (m) |"
+    )
+    print("|---" * (len(names) + 3) + "|")
+    for n, node in enumerate(nodes):
+        rates = " | ".join(f"{node.rates_kbps[name]:.4g}" for name in names)
+        distance = node.distance_m
+        print(
+            f"| {n} | {rates} | {node.coherence:.3f} | "
+            f"{distance['learned'][-1]:.0f} / {distance['aligned-hover'][-1]:.0f} |"
+        )
+    means = " | ".join(f"{fmean(node.rates_kbps[name] for node in nodes):.4g}" for name in names)
+    print(f"| mean | {means} | {fmean(node.coherence for node in nodes):.3f} | |")
+    if args.json:
+        record = {
+            "model": str(path),
+            "runs": args.runs,
+            "seed": args.seed,
+            "nodes": [node.summary() for node in nodes],
+            "distance_m": [{k: v.tolist() for k, v in node.distance_m.items()} for node in nodes],
+        }
+        with atomic_path(args.json) as tmp:
+            tmp.write_text(json.dumps(record, indent=2))
+        print(f"wrote {args.json}")
+    return 0
+
+
 def _cmd_render(args: argparse.Namespace) -> int:
     # deferred: torch, SB3 and matplotlib (start-up time)
     from sagin_envs.baselines import rollout
@@ -765,6 +816,12 @@ def build_parser() -> argparse.ArgumentParser:
     for name, text, func in (
         ("evaluate", "validate a saved model (paper Sec. V.D): rate, CV, SD per node", _cmd_evaluate),
         ("render", "render one episode of a node's policy as a GIF", _cmd_render),
+        (
+            "decompose",
+            "say whether a policy's flight or its RIS phases hold it back: validate it with each half "
+            "swapped for aligned-hover's",
+            _cmd_decompose,
+        ),
     ):
         sub = commands.add_parser(
             name,
@@ -796,11 +853,14 @@ def build_parser() -> argparse.ArgumentParser:
         sub.add_argument(
             "--seed", type=non_negative_int, default=0, help="seed of the environments (default 0)"
         )
-        if name == "evaluate":
+        if name in ("evaluate", "decompose"):
             sub.add_argument(
-                "--runs", type=positive_int, default=100, help="fresh environments per node (paper: 100)"
+                "--runs", type=at_least_two, default=100, help="fresh environments per node (paper: 100)"
             )
-            sub.add_argument("--references", action="store_true", help="also the reference policies (bounds)")
+            if name == "evaluate":
+                sub.add_argument(
+                    "--references", action="store_true", help="also the reference policies (bounds)"
+                )
             sub.add_argument("--json", help="also write the numbers to this JSON file")
         else:
             sub.add_argument("--gif", required=True, help="output GIF")

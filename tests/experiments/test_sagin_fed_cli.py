@@ -26,7 +26,9 @@ def trained(tmp_path_factory):
     return out / "train" / "fedpg-ap_seed0"
 
 
-@pytest.mark.parametrize("command", ["train", "run", "plot", "evaluate", "render", "demo", "list"])
+@pytest.mark.parametrize(
+    "command", ["train", "run", "plot", "evaluate", "decompose", "render", "demo", "list"]
+)
 def test_help_explains_each_command(command, capsys):
     with pytest.raises(SystemExit) as exit_:
         main([command, "--help"])
@@ -150,6 +152,27 @@ def test_evaluate_a_run(trained, tmp_path, capsys):
     data = json.loads(report.read_text())
     assert set(data["results"]) == {"fedpg-ap", "random", "aligned-hover", "csi-oracle"}
     assert data["results"]["fedpg-ap"]["all"]["n_runs"] == 3 * 4
+
+
+def test_decompose_a_run(trained, tmp_path, capsys):
+    capsys.readouterr()
+    report = tmp_path / "decompose.json"
+    assert main(["decompose", str(trained), "--runs", "3", "--seed", "7", "--json", str(report)]) == 0
+    out = capsys.readouterr().out
+    assert (
+        "| node | learned | learned flight, equal phases | aligned flight, learned phases | aligned-hover |"
+        in out
+    )
+    assert "| mean |" in out
+    data = json.loads(report.read_text())
+    assert (data["runs"], data["seed"], len(data["nodes"])) == (3, 7, 3)
+    node = data["nodes"][0]
+    assert 0.0 <= node["phase_coherence"] <= 1.0 and node["aligned-hover"] > 0
+    assert len(data["distance_m"][0]["learned"]) == len(data["distance_m"][0]["aligned-hover"])
+    with pytest.raises(SystemExit) as exit_:  # argparse: a spread needs 2 runs
+        main(["decompose", str(trained), "--runs", "1"])
+    assert exit_.value.code == 2
+    assert "expected an integer >= 2, got 1" in capsys.readouterr().err
 
 
 def test_a_run_folder_without_its_model_says_why(trained, tmp_path, capsys):
