@@ -488,18 +488,22 @@ def _cmd_decompose(args: argparse.Namespace) -> int:
     print(
         "| node | "
         + " | ".join(names)
-        + " | phase coherence | distance to users, last slot: learned / aligned (m) |"
+        + " | phase coherence | phase spread | flight spread | distance to users, last slot: learned / aligned (m) |"
     )
-    print("|---" * (len(names) + 3) + "|")
+    print("|---" * (len(names) + 5) + "|")
     for n, node in enumerate(nodes):
         rates = " | ".join(f"{node.rates_kbps[name]:.4g}" for name in names)
         distance = node.distance_m
         print(
-            f"| {n} | {rates} | {node.coherence:.3f} | "
+            f"| {n} | {rates} | {node.coherence:.3f} | {node.phase_spread:.3f} | {node.flight_spread:.3f} | "
             f"{distance['learned'][-1]:.0f} / {distance['aligned-hover'][-1]:.0f} |"
         )
     means = " | ".join(f"{fmean(node.rates_kbps[name] for node in nodes):.4g}" for name in names)
-    print(f"| mean | {means} | {fmean(node.coherence for node in nodes):.3f} | |")
+    spreads = " | ".join(
+        f"{fmean(getattr(node, name) for node in nodes):.3f}"
+        for name in ("coherence", "phase_spread", "flight_spread")
+    )
+    print(f"| mean | {means} | {spreads} | |")
     if args.json:
         record = {
             "model": str(path),

@@ -15,10 +15,13 @@ row                                flight                  phases
 ``aligned-hover``                  aligned-hover's         aligned-hover's
 =================================  ======================  ==========================
 
-Two measurements go with them: the policy's *phase coherence* ``|mean_m exp(j phi_m)|``
-(1 for equal phases, which add the paper's all-ones LoS terms coherently; about 0 for
-uniformly random phases), and the mean horizontal distance from the UAV to the served users'
-centroid in each slot, for the learned flight and for aligned-hover's.
+Measurements go with them: the policy's *phase coherence* ``|mean_m exp(j phi_m)|`` (1 for
+equal phases, which add the paper's all-ones LoS terms coherently; about 0 for uniformly random
+phases); the mean horizontal distance from the UAV to the served users' centroid in each slot,
+for the learned flight and for aligned-hover's; and how much the policy's actions differ between
+the runs of one slot (*state dependence*): the share of elements whose phase differs from the
+runs' most common one, and the standard deviation of the flight values over the runs. Both are
+0 for an open-loop policy, one that plays the same actions whatever it observes.
 """
 
 from __future__ import annotations
@@ -71,6 +74,10 @@ class NodeDecomposition:
 
     :param rates_kbps: mean validated rate of each row of :data:`ROWS`
     :param coherence: the policy's mean phase coherence over runs and slots
+    :param phase_spread: mean over slots and elements of the share of runs whose phase differs
+        from the runs' most common phase in that slot (0: the same phases whatever the state)
+    :param flight_spread: mean over slots and flight values of their standard deviation over
+        the runs (0: the same flight whatever the state)
     :param distance_m: per slot, the mean distance (m) from the UAV to the served users'
         centroid before the slot's action, under the learned flight (``"learned"``) and
         under aligned-hover's (``"aligned-hover"``)
@@ -78,12 +85,16 @@ class NodeDecomposition:
 
     rates_kbps: dict[str, float]
     coherence: float
+    phase_spread: float
+    flight_spread: float
     distance_m: dict[str, np.ndarray] = field(repr=False)
 
     def summary(self) -> dict[str, float]:
         """Flat numbers for a table or JSON: the rows, the coherence and the first and last slots' distances."""
         out = dict(self.rates_kbps)
         out["phase_coherence"] = self.coherence
+        out["phase_spread"] = self.phase_spread
+        out["flight_spread"] = self.flight_spread
         for name, curve in self.distance_m.items():
             out[f"distance_m_first_{name}"] = float(curve[0])
             out[f"distance_m_last_{name}"] = float(curve[-1])
@@ -97,13 +108,38 @@ class _Recorder:
         self.policy = policy
         self.reference = reference
         self.distance: list[float] = []
-        self.coherence: list[np.ndarray] = []
+        self.ris: list[np.ndarray] = []
+        self.flight: list[np.ndarray] = []
 
     def __call__(self, obs: np.ndarray, info: Mapping[str, Any]) -> Any:
         self.distance.append(float(np.linalg.norm(self.reference.centroid_offset(obs), axis=-1).mean()))
         action = self.policy(obs, info)
-        self.coherence.append(phase_coherence(action["ris"], self.reference.config.phase_levels))
+        self.ris.append(np.asarray(action["ris"], dtype=np.int64).reshape(self.reference.num_envs, -1))
+        self.flight.append(
+            np.asarray(action["flight"], dtype=np.float64).reshape(self.reference.num_envs, -1)
+        )
         return action
+
+    def mean_coherence(self) -> float:
+        return float(phase_coherence(np.stack(self.ris), self.reference.config.phase_levels).mean())
+
+    def mean_phase_spread(self) -> float:
+        return phase_spread(np.stack(self.ris), self.reference.config.phase_levels)
+
+    def mean_flight_spread(self) -> float:
+        return float(np.stack(self.flight).std(axis=1).mean())
+
+
+def phase_spread(ris: np.ndarray, phase_levels: int) -> float:
+    """Mean share of runs whose phase differs from the runs' most common one (per slot and element).
+
+    :param ris: phase indices of one policy, shape (T, B, M): slots, runs, elements
+    :param phase_levels: C
+    :return: in [0, 1 - 1/B]; 0 when every run plays the same phases in each slot
+    """
+    ris = np.asarray(ris, dtype=np.int64)
+    counts = (ris[..., None] == np.arange(phase_levels)).sum(axis=1)  # (T, M, C)
+    return float(1.0 - counts.max(axis=-1).mean() / ris.shape[1])
 
 
 def decompose_node(
@@ -135,7 +171,9 @@ def decompose_node(
         rates[name] = validate(played, make_vec_env, n_runs=n_runs, seed=seed).mean_rate
     return NodeDecomposition(
         rates_kbps=rates,
-        coherence=float(np.mean(learned.coherence)),
+        coherence=learned.mean_coherence(),
+        phase_spread=learned.mean_phase_spread(),
+        flight_spread=learned.mean_flight_spread(),
         distance_m={"learned": np.asarray(learned.distance), "aligned-hover": np.asarray(aligned.distance)},
     )
 

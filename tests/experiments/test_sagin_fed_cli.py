@@ -168,6 +168,7 @@ def test_decompose_a_run(trained, tmp_path, capsys):
     assert (data["runs"], data["seed"], len(data["nodes"])) == (3, 7, 3)
     node = data["nodes"][0]
     assert 0.0 <= node["phase_coherence"] <= 1.0 and node["aligned-hover"] > 0
+    assert 0.0 <= node["phase_spread"] <= 1.0 and node["flight_spread"] >= 0.0
     assert len(data["distance_m"][0]["learned"]) == len(data["distance_m"][0]["aligned-hover"])
     with pytest.raises(SystemExit) as exit_:  # argparse: a spread needs 2 runs
         main(["decompose", str(trained), "--runs", "1"])

@@ -7,7 +7,14 @@ import pytest
 
 import sagin_envs
 from sagin_envs.baselines import AlignedHoverPolicy
-from sb3_fed.decomposition import ROWS, decompose_federation, decompose_node, hybrid_of, phase_coherence
+from sb3_fed.decomposition import (
+    ROWS,
+    decompose_federation,
+    decompose_node,
+    hybrid_of,
+    phase_coherence,
+    phase_spread,
+)
 from sb3_fed.evaluation import validate
 
 # 12 elements of 4 levels: a ramp 0, 1, 2, 3, ... covers three full turns and cancels exactly
@@ -24,6 +31,17 @@ def test_phase_coherence_by_hand():
     ramp = np.arange(120) % 50
     expected = abs(np.sin(np.pi * 20 / 50) / np.sin(np.pi / 50)) / 120
     assert phase_coherence(ramp, 50) == pytest.approx(expected, abs=1e-12)
+
+
+def test_phase_spread_by_hand():
+    same = np.zeros((3, 4, 5), dtype=int)  # 3 slots, 4 runs, 5 elements
+    assert phase_spread(same, 4) == 0.0
+    one_off = same.copy()
+    one_off[0, 1, 2] = 3  # one run of one slot differs in one element: 1/4 for 1 of 15 (slot, element) pairs
+    assert phase_spread(one_off, 4) == pytest.approx(0.25 / 15, abs=1e-12)
+    # every run its own level: only the most common one (1 of 4 runs) agrees
+    distinct = np.broadcast_to(np.arange(4)[None, :, None], (2, 4, 3))
+    assert phase_spread(distinct, 4) == pytest.approx(0.75, abs=1e-12)
 
 
 def _fed():
@@ -49,6 +67,8 @@ def test_a_policy_that_is_aligned_hover_matches_it_in_every_row():
     assert result.coherence == pytest.approx(1.0, abs=1e-12)
     np.testing.assert_array_equal(result.distance_m["learned"], result.distance_m["aligned-hover"])
     assert result.distance_m["learned"].shape == (SMALL["horizon"],)
+    # aligned-hover's phases are the same in every state, its flight follows the users
+    assert result.phase_spread == 0.0 and result.flight_spread > 0.01
 
 
 def test_each_row_takes_its_half_from_the_named_policy():
@@ -79,6 +99,7 @@ def test_a_flight_that_never_moves_is_told_apart_from_aligned_hover():
         return {"flight": np.zeros_like(action["flight"]), "ris": action["ris"]}  # distance 0: stays put
 
     result = decompose_node(hover, make, n_runs=5, seed=0)
+    assert result.flight_spread == 0.0  # open loop: the same flight whatever the state
     learned, aligned = result.distance_m["learned"], result.distance_m["aligned-hover"]
     assert learned[0] == pytest.approx(aligned[0])  # the same start
     assert aligned[-1] < learned[-1]

@@ -1,0 +1,169 @@
+"""Pilots of 2026-12-20 on what holds FedPG-AP back (docs/tuning.md): not part of the package.
+
+Each pilot trains the factored study's best trial (12) on tuning seed 101 with one change, made by
+patching the package in this process only:
+
+- ``flight-gain S``: the head's flight outputs are multiplied by S (their initial weights divided
+  by S, so the start is unchanged): Adam's steps on them are S times larger;
+- ``sgd LR``: plain gradient steps (``torch.optim.SGD``, the paper's "step size eta") at LR,
+  master and nodes tied, instead of Adam;
+- ``body-lr F``: the hidden layers' step size is F times the head's (F = 0 keeps them at their
+  random initialisation).
+
+Usage (from the repository root; a run takes about 10 minutes on one core)::
+
+    python results/tuning/pilots/pilots.py train body-lr 0 --seed 101
+    python results/tuning/pilots/pilots.py decompose body-lr 0 RUN_DIR --json OUT.json
+    python results/tuning/pilots/pilots.py saturation body-lr 0 RUN_DIR
+
+``decompose`` and ``saturation`` load the run with the same patch (its parameters or optimizer
+groups differ from the package's).
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+
+HERE = Path(__file__).resolve().parent
+STUDY_DIR = HERE.parent / "fedpg-ap-sigmoid-factored-paper"
+BEST_TRIAL = 12
+
+
+class _ScaledFlight(nn.Module):
+    """The head with its first ``k`` outputs (the Beta parameters) multiplied by ``gain``."""
+
+    def __init__(self, linear: nn.Linear, k: int, gain: float) -> None:
+        super().__init__()
+        self.linear, self.k, self.gain = linear, k, gain
+        with torch.no_grad():
+            linear.weight[:k] /= gain
+            linear.bias[:k] /= gain
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        out = self.linear(x)
+        return torch.cat([out[..., : self.k] * self.gain, out[..., self.k :]], dim=-1)
+
+
+def patch(variant: str, value: float) -> None:
+    """Apply one pilot's change to the package (this process only)."""
+    from sb3_fed.distributions import HybridDistribution
+    from sb3_fed.experiments import models
+    from sb3_fed.fedpg.policies import FedPolicy
+
+    build = FedPolicy._build
+    if variant == "flight-gain":
+
+        def flight_build(self, lr_schedule):
+            build(self, lr_schedule)
+            if isinstance(self.action_dist, HybridDistribution):
+                k = 2 * self.action_dist.flight_dim
+                self.action_net = _ScaledFlight(self.action_net, k, value)  # not a Linear: per-node path
+                self.optimizer = self.optimizer_class(
+                    self.parameters(), lr=lr_schedule(1), **self.optimizer_kwargs
+                )
+
+        FedPolicy._build = flight_build
+    elif variant == "sgd":
+        kwargs = models.policy_kwargs
+
+        def sgd_kwargs(spec):
+            return {**kwargs(spec), "optimizer_class": torch.optim.SGD, "optimizer_kwargs": {}}
+
+        models.policy_kwargs = sgd_kwargs
+    elif variant == "body-lr":
+        import stable_baselines3.common.base_class as base_class
+        import stable_baselines3.common.utils as utils
+
+        import sb3_fed.gpomdp as gpomdp
+
+        def update_learning_rate(optimizer, learning_rate):
+            for group in optimizer.param_groups:
+                group["lr"] = learning_rate * group.get("lr_scale", 1.0)
+
+        utils.update_learning_rate = base_class.update_learning_rate = update_learning_rate
+        gpomdp.update_learning_rate = update_learning_rate
+
+        def body_build(self, lr_schedule):
+            build(self, lr_schedule)
+            body = [p for name, p in self.named_parameters() if not name.startswith("action_net.")]
+            lr = lr_schedule(1)
+            groups = [
+                {"params": body, "lr": lr * value, "lr_scale": value},
+                {"params": list(self.action_net.parameters()), "lr": lr, "lr_scale": 1.0},
+            ]
+            self.optimizer = self.optimizer_class(groups, lr=lr, **self.optimizer_kwargs)
+
+        FedPolicy._build = body_build
+    else:
+        raise ValueError(f"variant must be flight-gain, sgd or body-lr, got {variant!r}")
+
+
+def train(variant: str, value: float, seed: int) -> None:
+    import optuna
+
+    from sb3_fed.experiments.training import run_one
+    from sb3_fed.experiments.tuning import StudyConfig, _final_rate, trial_spec
+
+    config = StudyConfig(method="fedpg-ap", head="sigmoid", credit="factored")
+    study = optuna.load_study(study_name=STUDY_DIR.name, storage=f"sqlite:///{STUDY_DIR / 'study.db'}")
+    params = dict(study.trials[BEST_TRIAL].params)
+    if variant == "sgd":  # one step size for master and nodes
+        params.update(learning_rate=value, lr_mode="tied")
+        params.pop("local_learning_rate", None)
+    names = {"flight-gain": f"flightgain{value:g}_t12", "sgd": f"sgd{value:g}", "body-lr": f"body{value:g}"}
+    spec = trial_spec(config, params, names[variant], seed)
+    run_dir = HERE / spec.run_id
+    run_one(spec, run_dir)
+    print(f"{variant} {value:g} seed {seed}: final {_final_rate(spec, run_dir, config):.1f} kbps")
+
+
+def saturation(run_dir: str) -> None:
+    """Share of saturated units (|tanh| > 0.99) of each hidden layer, and their spread over 50 states."""
+    from sb3_fed.experiments.models import load_model, make_run_federation
+
+    model, spec = load_model(Path(run_dir))
+    env = make_run_federation(spec).make_vec_env(0, 50)
+    obs, _ = env.reset(seed=5)
+    policy = model.node_policies[0]
+    with torch.no_grad():
+        h = policy.extract_features(torch.as_tensor(obs, dtype=torch.float32), policy.features_extractor)
+        for index, layer in enumerate(policy.policy_net):
+            h = layer(h)
+            if isinstance(layer, nn.Tanh):
+                saturated = float((h.abs() > 0.99).float().mean())
+                spread = float(h.std(dim=0).mean())
+                print(f"layer {index}: saturated {saturated:.4f}, std over states {spread:.2e}")
+        head = policy.action_net(h)
+    print(f"head outputs, std over states: {np.round(head.std(dim=0).mean().item(), 6)}")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("command", choices=["train", "decompose", "saturation"])
+    parser.add_argument("variant", choices=["flight-gain", "sgd", "body-lr", "none"])
+    parser.add_argument("value", type=float)
+    parser.add_argument("run_dir", nargs="?")
+    parser.add_argument("--seed", type=int, default=101)
+    parser.add_argument("--json")
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    if args.variant != "none":
+        patch(args.variant, args.value)
+    if args.command == "train":
+        train(args.variant, args.value, args.seed)
+    elif args.command == "saturation":
+        saturation(args.run_dir)
+    else:
+        from sb3_fed.cli import main as cli
+
+        argv = ["decompose", args.run_dir, "--runs", "10", "--seed", "3000017"]
+        raise SystemExit(cli(argv + (["--json", args.json] if args.json else [])))
+
+
+if __name__ == "__main__":
+    main()
