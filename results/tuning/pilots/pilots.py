@@ -15,6 +15,7 @@ Usage (from the repository root; a run takes about 10 minutes on one core)::
     python results/tuning/pilots/pilots.py train body-lr 0 --seed 101
     python results/tuning/pilots/pilots.py decompose body-lr 0 RUN_DIR --json OUT.json
     python results/tuning/pilots/pilots.py saturation body-lr 0 RUN_DIR
+    python results/tuning/pilots/pilots.py open-loop none 0 --seed 101
 
 ``decompose`` and ``saturation`` load the run with the same patch (its parameters or optimizer
 groups differ from the package's).
@@ -142,9 +143,47 @@ def saturation(run_dir: str) -> None:
     print(f"head outputs, std over states: {np.round(head.std(dim=0).mean().item(), 6)}")
 
 
+def open_loop(seed: int, directions: int = 16, distances: tuple[float, ...] = (0.25, 0.5, 1.0)) -> None:
+    """The best open-loop policy of one form per node: equal phases and one straight flight.
+
+    Every (yaw, distance) of a grid is played on the tuning validation's environments of each
+    node (10 per node, seed 3,000,017 + n); the best one is an upper bound for the constant
+    policies that a saturated network plays (for that grid), chosen on the very environments
+    it is scored on.
+    """
+    from sagin_envs import make_federation
+    from sb3_fed.evaluation import validate
+
+    federation = make_federation(n_hotspots=5, seed=seed)
+    best = []
+    for n in range(federation.n_nodes):
+        rates = {}
+        for k in range(directions):
+            for distance in distances:
+                flight = np.array([k / directions, distance], dtype=np.float32)
+
+                def act(obs, info, flight=flight):
+                    batch = obs.shape[0]
+                    return {
+                        "flight": np.tile(flight, (batch, 1)),
+                        "ris": np.zeros((batch, federation.config.n_elements), dtype=np.int64),
+                    }
+
+                make = lambda b, n=n: federation.make_vec_env(n, b)  # noqa: E731
+                rates[(k / directions, distance)] = validate(
+                    act, make, n_runs=10, seed=3_000_017 + n
+                ).mean_rate
+        (yaw, distance), rate = max(rates.items(), key=lambda item: item[1])
+        best.append(rate)
+        print(
+            f"seed {seed} node {n}: best straight flight yaw {yaw:.4f} turn, distance {distance} v_max: {rate:.1f} kbps"
+        )
+    print(f"seed {seed}: mean over nodes {np.mean(best):.1f} kbps")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("command", choices=["train", "decompose", "saturation"])
+    parser.add_argument("command", choices=["train", "decompose", "saturation", "open-loop"])
     parser.add_argument("variant", choices=["flight-gain", "sgd", "body-lr", "none"])
     parser.add_argument("value", type=float)
     parser.add_argument("run_dir", nargs="?")
@@ -158,6 +197,8 @@ def main() -> None:
         train(args.variant, args.value, args.seed)
     elif args.command == "saturation":
         saturation(args.run_dir)
+    elif args.command == "open-loop":
+        open_loop(args.seed)
     else:
         from sb3_fed.cli import main as cli
 
