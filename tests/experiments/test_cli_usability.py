@@ -58,7 +58,14 @@ def test_ctrl_c_prints_one_line_and_exits_130(tmp_path):
         time.sleep(0.2)
     assert metrics.exists(), "the run did not start"
     process.send_signal(signal.SIGINT)
-    _, err = process.communicate(timeout=60)
+    try:
+        # generous: on a loaded 2-core machine (CI beside a study) the unwinding can take long;
+        # a signal that is lost leaves a 200,000-trace run going for many minutes, well past it
+        _, err = process.communicate(timeout=240)
+    except subprocess.TimeoutExpired:
+        process.kill()
+        out, err = process.communicate()
+        pytest.fail(f"no exit 240 s after SIGINT; stdout:\n{out}\nstderr:\n{err}")
     assert process.returncode == 130
     assert "Traceback" not in err
     lines = [line for line in err.splitlines() if line.strip()]
