@@ -424,11 +424,8 @@ def _model_and_spec(args: argparse.Namespace) -> tuple[Any, Any, Path]:
     return model, spec, path
 
 
-def _cmd_evaluate(args: argparse.Namespace) -> int:
-    # deferred: torch and SB3 (start-up time)
-    from sagin_envs.baselines import REFERENCE_POLICIES
-    from sagin_envs.files import atomic_path
-    from sb3_fed.evaluation import model_policy, validate_federation
+def _model_and_federation(args: argparse.Namespace) -> tuple[Any, Any, Path, Any]:
+    """The model, its run's spec and path, and the federation it was trained on (same N)."""
     from sb3_fed.experiments.models import make_run_federation
 
     model, spec, path = _model_and_spec(args)
@@ -437,6 +434,16 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         raise CliError(
             f"the model has {model.n_nodes} nodes, the federation {federation.n_nodes}: pass --n-hotspots"
         )
+    return model, spec, path, federation
+
+
+def _cmd_evaluate(args: argparse.Namespace) -> int:
+    # deferred: torch and SB3 (start-up time)
+    from sagin_envs.baselines import REFERENCE_POLICIES
+    from sagin_envs.files import atomic_path
+    from sb3_fed.evaluation import model_policy, validate_federation
+
+    model, spec, path, federation = _model_and_federation(args)
     rows: dict[str, dict[str, Any]] = {}
     results = validate_federation(
         lambda n: model_policy(model, node=n), federation, n_runs=args.runs, seed=args.seed
@@ -469,14 +476,8 @@ def _cmd_decompose(args: argparse.Namespace) -> int:
     from sagin_envs.files import atomic_path
     from sb3_fed.decomposition import ROWS, decompose_federation
     from sb3_fed.evaluation import model_policy
-    from sb3_fed.experiments.models import make_run_federation
 
-    model, spec, path = _model_and_spec(args)
-    federation = make_run_federation(spec)
-    if model.n_nodes != federation.n_nodes:
-        raise CliError(
-            f"the model has {model.n_nodes} nodes, the federation {federation.n_nodes}: pass --n-hotspots"
-        )
+    model, spec, path, federation = _model_and_federation(args)
     nodes = decompose_federation(
         lambda n: model_policy(model, node=n), federation, n_runs=args.runs, seed=args.seed
     )
