@@ -40,6 +40,10 @@ def test_help_imports_nothing_heavy_of_its_own():
     assert not helped & {"matplotlib", "ray", "flwr"}
 
 
+def _sigint_default() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def test_ctrl_c_prints_one_line_and_exits_130(tmp_path):
     out = tmp_path / "out"
     argv = ["train", "--budget", "test", "--traces", "200000", "--out", str(out), "--no-progress"]
@@ -51,6 +55,9 @@ def test_ctrl_c_prints_one_line_and_exits_130(tmp_path):
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
+        # as a terminal starts it: a suite launched in the background of a non-interactive shell
+        # (`bash .ci/run &`) inherits SIGINT ignored, and Python then installs no handler for it
+        preexec_fn=_sigint_default,
     )
     metrics = out / "train" / "fedpg-ap_seed0" / "metrics.csv"
     deadline = time.monotonic() + 90
@@ -59,13 +66,11 @@ def test_ctrl_c_prints_one_line_and_exits_130(tmp_path):
     assert metrics.exists(), "the run did not start"
     process.send_signal(signal.SIGINT)
     try:
-        # generous: on a loaded 2-core machine (CI beside a study) the unwinding can take long;
-        # a signal that is lost leaves a 200,000-trace run going for many minutes, well past it
-        _, err = process.communicate(timeout=240)
+        _, err = process.communicate(timeout=60)
     except subprocess.TimeoutExpired:
         process.kill()
         out, err = process.communicate()
-        pytest.fail(f"no exit 240 s after SIGINT; stdout:\n{out}\nstderr:\n{err}")
+        pytest.fail(f"no exit 60 s after SIGINT; stdout:\n{out}\nstderr:\n{err}")
     assert process.returncode == 130
     assert "Traceback" not in err
     lines = [line for line in err.splitlines() if line.strip()]
