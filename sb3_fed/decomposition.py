@@ -32,6 +32,7 @@ from typing import Any
 
 import numpy as np
 
+from sagin_envs.actions import phases
 from sagin_envs.baselines import AlignedHoverPolicy
 from sb3_fed.evaluation import BatchPolicy, validate
 
@@ -64,8 +65,7 @@ def phase_coherence(ris: np.ndarray, phase_levels: int) -> np.ndarray:
     :param phase_levels: C
     :return: shape (...), in [0, 1]
     """
-    phase = 2.0 * np.pi * np.asarray(ris, dtype=np.float64) / phase_levels
-    return np.abs(np.exp(1j * phase).mean(axis=-1))
+    return np.abs(np.exp(1j * phases(np.asarray(ris, dtype=np.float64), phase_levels)).mean(axis=-1))
 
 
 @dataclass(frozen=True)
@@ -90,7 +90,8 @@ class NodeDecomposition:
     distance_m: dict[str, np.ndarray] = field(repr=False)
 
     def summary(self) -> dict[str, float]:
-        """Flat numbers for a table or JSON: the rows, the coherence and the first and last slots' distances."""
+        """Flat numbers for a table or JSON: the rows, the coherence, the two spreads and the first and
+        last slots' distances."""
         out = dict(self.rates_kbps)
         out["phase_coherence"] = self.coherence
         out["phase_spread"] = self.phase_spread
