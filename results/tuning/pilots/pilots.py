@@ -8,7 +8,22 @@ patching the package in this process only:
 - ``sgd LR``: plain gradient steps (``torch.optim.SGD``, the paper's "step size eta") at LR,
   master and nodes tied, instead of Adam;
 - ``body-lr F``: the hidden layers' step size is F times the head's (F = 0 keeps them at their
-  random initialisation).
+  random initialisation);
+- ``flight-slot 0``: the dynamic (flight) term is weighted by the reward-to-go with a per-slot
+  batch baseline and scale, (R[i, t] - mean_i' R[i', t]) / std_i' R[i', t], instead of the
+  paper's per-trajectory normalisation (an unbiased, time-dependent baseline);
+- ``joint-slot 0``: the same weight for the whole action, on the joint study's best trial (13);
+- ``linear 0``: trial 12's settings with the linear head;
+- ``linear-cartesian 0``: the same, with the flight action read as a Cartesian step
+  v_max (2 f - 1), capped at v_max, instead of (yaw, distance): the step toward the users is then
+  a linear function of the observation. Aligned-hover still speaks (yaw, distance), so
+  ``decompose`` is not meaningful for this variant;
+- ``flight-only 0``: the env plays equal phases whatever the policy outputs and the phase term's
+  weight is 0, so the whole network learns the flight alone (can the flight be learned at all
+  with this credit and budget, without the phases to compete with?);
+- ``local-flight-only 0``: the same, with every node training all its layers on its own traces
+  (partition Z: nothing inherited from the global policy after the first epoch), so each node can
+  learn its own flight.
 
 Usage (from the repository root; a run takes about 10 minutes on one core)::
 
@@ -33,6 +48,8 @@ from torch import nn
 HERE = Path(__file__).resolve().parent
 STUDY_DIR = HERE.parent / "fedpg-ap-sigmoid-factored-paper"
 BEST_TRIAL = 12
+JOINT_DIR = HERE.parent / "fedpg-ap-sigmoid-joint-paper"
+JOINT_BEST = 13
 
 
 class _ScaledFlight(nn.Module):
@@ -100,8 +117,63 @@ def patch(variant: str, value: float) -> None:
             self.optimizer = self.optimizer_class(groups, lr=lr, **self.optimizer_kwargs)
 
         FedPolicy._build = body_build
+    elif variant in ("flight-slot", "joint-slot"):
+        import sb3_fed.credit as credit
+        from sb3_fed.estimators import reward_to_go
+
+        def slot_weights(rewards, mask, gamma, normalize=True, eps=1e-8, discount_weighting=False):
+            weights = reward_to_go(rewards, mask, gamma)
+            if normalize:
+                weights = credit.slot_baselined_rewards(weights, mask, eps)
+            if discount_weighting:
+                steps = torch.arange(rewards.shape[-1], dtype=rewards.dtype, device=rewards.device)
+                weights = weights * gamma**steps
+            return (weights * mask).detach()
+
+        credit.gpomdp_weights = slot_weights
+    elif variant in ("linear", "linear-cartesian"):
+        if variant == "linear-cartesian":
+            import sagin_envs.simulator as simulator
+
+            def fly_cartesian(position, flight, config):
+                # flight in [0, 1]^2 -> displacement v_max (2 f - 1), capped at v_max (C3)
+                step = config.v_max * (2.0 * flight - 1.0)
+                norm = np.linalg.norm(step, axis=-1, keepdims=True)
+                step = step * np.minimum(1.0, config.v_max / np.maximum(norm, 1e-12))
+                moved = position.copy()
+                moved[:, :2] += step
+                area = np.asarray(config.area)
+                moved[:, :2] = np.clip(moved[:, :2], -area, area)
+                return moved
+
+            simulator.fly = fly_cartesian
+    elif variant in ("flight-only", "local-flight-only"):
+        import sagin_envs.simulator as simulator
+        import sb3_fed.credit as credit
+
+        step = simulator.HotspotSimulator.step
+
+        def equal_phase_step(self, rng, flight, ris):
+            return step(self, rng, flight, np.zeros_like(ris))
+
+        def no_phase_credit(rewards, mask, *args, **kwargs):
+            return torch.zeros_like(rewards)
+
+        simulator.HotspotSimulator.step = equal_phase_step
+        credit.immediate_weights = no_phase_credit
+        if variant == "local-flight-only":
+            from sb3_fed.fedpg.fedpg import FedPG
+
+            personalize = FedPG._personalize
+
+            def all_local(self, gradients, nodes):
+                decision = personalize(self, gradients, nodes)
+                self._partition[:] = self._n_layers  # every layer the node's own, trained locally
+                return decision
+
+            FedPG._personalize = all_local
     else:
-        raise ValueError(f"variant must be flight-gain, sgd or body-lr, got {variant!r}")
+        raise ValueError(f"unknown variant {variant!r}")
 
 
 def train(variant: str, value: float, seed: int) -> None:
@@ -110,13 +182,26 @@ def train(variant: str, value: float, seed: int) -> None:
     from sb3_fed.experiments.training import run_one
     from sb3_fed.experiments.tuning import StudyConfig, _final_rate, trial_spec
 
-    config = StudyConfig(method="fedpg-ap", head="sigmoid", credit="factored")
-    study = optuna.load_study(study_name=STUDY_DIR.name, storage=f"sqlite:///{STUDY_DIR / 'study.db'}")
-    params = dict(study.trials[BEST_TRIAL].params)
+    joint = variant == "joint-slot"
+    head = "linear" if variant.startswith("linear") else "sigmoid"
+    config = StudyConfig(method="fedpg-ap", head=head, credit="joint" if joint else "factored")
+    study_dir, best = (JOINT_DIR, JOINT_BEST) if joint else (STUDY_DIR, BEST_TRIAL)
+    study = optuna.load_study(study_name=study_dir.name, storage=f"sqlite:///{study_dir / 'study.db'}")
+    params = dict(study.trials[best].params)
     if variant == "sgd":  # one step size for master and nodes
         params.update(learning_rate=value, lr_mode="tied")
         params.pop("local_learning_rate", None)
-    names = {"flight-gain": f"flightgain{value:g}_t12", "sgd": f"sgd{value:g}", "body-lr": f"body{value:g}"}
+    names = {
+        "flight-gain": f"flightgain{value:g}_t12",
+        "sgd": f"sgd{value:g}",
+        "body-lr": f"body{value:g}",
+        "flight-slot": "flightslot_t12",
+        "joint-slot": "jointslot_t13",
+        "linear": "linear_t12",
+        "linear-cartesian": "linearcartesian_t12",
+        "flight-only": "flightonly_t12",
+        "local-flight-only": "localflightonly_t12",
+    }
     spec = trial_spec(config, params, names[variant], seed)
     run_dir = HERE / spec.run_id
     run_one(spec, run_dir)
@@ -184,7 +269,7 @@ def open_loop(seed: int, directions: int = 16, distances: tuple[float, ...] = (0
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("command", choices=["train", "decompose", "saturation", "open-loop"])
-    parser.add_argument("variant", choices=["flight-gain", "sgd", "body-lr", "none"])
+    parser.add_argument("variant", choices=["flight-gain", "sgd", "body-lr", "flight-slot", "joint-slot", "linear", "linear-cartesian", "flight-only", "local-flight-only", "none"])
     parser.add_argument("value", type=float)
     parser.add_argument("run_dir", nargs="?")
     parser.add_argument("--seed", type=int, default=101)
