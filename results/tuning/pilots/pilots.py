@@ -23,13 +23,18 @@ patching the package in this process only:
   with this credit and budget, without the phases to compete with?);
 - ``local-flight-only 0``: the same, with every node training all its layers on its own traces
   (partition Z: nothing inherited from the global policy after the first epoch), so each node can
-  learn its own flight.
+  learn its own flight;
+- ``beta-mean 0``: the flight Betas parametrised by their mode mu = sigmoid(x_1) and an excess
+  concentration s = softplus(x_2) (alpha = 1 + mu s, beta = 1 + (1 - mu) s) instead of
+  alpha = 1 + softplus(x_1), beta = 1 + softplus(x_2), whose edges (one concentration at 1, the
+  other large) are where the learned flights end.
 
 Usage (from the repository root; a run takes about 10 minutes on one core)::
 
     python results/tuning/pilots/pilots.py train body-lr 0 --seed 101
     python results/tuning/pilots/pilots.py decompose body-lr 0 RUN_DIR --json OUT.json
     python results/tuning/pilots/pilots.py saturation body-lr 0 RUN_DIR
+    python results/tuning/pilots/pilots.py flight-beta none 0 RUN_DIR
     python results/tuning/pilots/pilots.py open-loop none 0 --seed 101
 
 ``decompose`` and ``saturation`` load the run with the same patch (its parameters or optimizer
@@ -147,6 +152,22 @@ def patch(variant: str, value: float) -> None:
                 return moved
 
             simulator.fly = fly_cartesian
+    elif variant == "beta-mean":
+        import torch.nn.functional as F
+        from torch.distributions import Beta
+
+        from sb3_fed.distributions import BetaDistribution
+
+        def mean_concentration(self, beta_params):
+            # mode = mu = sigmoid(x_mu) exactly; the excess concentration s = softplus(x_s) is
+            # shared, so neither parameter alone can pin the Beta to an edge
+            x_mu, x_s = torch.split(beta_params, self.action_dim, dim=-1)
+            mu, excess = torch.sigmoid(x_mu), F.softplus(x_s)
+            self._excess_alpha, self._excess_beta = mu * excess, (1.0 - mu) * excess
+            self.distribution = Beta(1.0 + self._excess_alpha, 1.0 + self._excess_beta)
+            return self
+
+        BetaDistribution.proba_distribution = mean_concentration
     elif variant in ("flight-only", "local-flight-only"):
         import sagin_envs.simulator as simulator
         import sb3_fed.credit as credit
@@ -201,6 +222,7 @@ def train(variant: str, value: float, seed: int) -> None:
         "linear-cartesian": "linearcartesian_t12",
         "flight-only": "flightonly_t12",
         "local-flight-only": "localflightonly_t12",
+        "beta-mean": "betamean_t12",
     }
     spec = trial_spec(config, params, names[variant], seed)
     run_dir = HERE / spec.run_id
@@ -226,6 +248,25 @@ def saturation(run_dir: str) -> None:
                 print(f"layer {index}: saturated {saturated:.4f}, std over states {spread:.2e}")
         head = policy.action_net(h)
     print(f"head outputs, std over states: {np.round(head.std(dim=0).mean().item(), 6)}")
+
+
+def flight_beta(run_dir: str) -> None:
+    """Each node's flight Betas on 20 states of its hotspot: mean concentrations, the mode, the yaw's std."""
+    from sb3_fed.experiments.models import load_model, make_run_federation
+
+    model, spec = load_model(Path(run_dir))
+    federation = make_run_federation(spec)
+    for n, policy in enumerate(model.node_policies):
+        obs, _ = federation.make_vec_env(n, 20).reset(seed=5)
+        with torch.no_grad():
+            dist = policy.get_distribution(torch.as_tensor(obs, dtype=torch.float32))
+            modes = dist.flight_dist.mode().mean(dim=0)
+        beta = dist.flight_dist.distribution
+        alpha, b = beta.concentration1.mean(dim=0), beta.concentration0.mean(dim=0)
+        print(
+            f"node {n}: yaw Beta({alpha[0]:.2f}, {b[0]:.2f}) mode {modes[0]:.3f} std {beta.stddev.mean(dim=0)[0]:.3f}; "
+            f"distance Beta({alpha[1]:.2f}, {b[1]:.2f}) mode {modes[1]:.3f}"
+        )
 
 
 def open_loop(seed: int, directions: int = 16, distances: tuple[float, ...] = (0.25, 0.5, 1.0)) -> None:
@@ -268,8 +309,8 @@ def open_loop(seed: int, directions: int = 16, distances: tuple[float, ...] = (0
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("command", choices=["train", "decompose", "saturation", "open-loop"])
-    parser.add_argument("variant", choices=["flight-gain", "sgd", "body-lr", "flight-slot", "joint-slot", "linear", "linear-cartesian", "flight-only", "local-flight-only", "none"])
+    parser.add_argument("command", choices=["train", "decompose", "saturation", "flight-beta", "open-loop"])
+    parser.add_argument("variant", choices=["flight-gain", "sgd", "body-lr", "flight-slot", "joint-slot", "linear", "linear-cartesian", "flight-only", "local-flight-only", "beta-mean", "none"])
     parser.add_argument("value", type=float)
     parser.add_argument("run_dir", nargs="?")
     parser.add_argument("--seed", type=int, default=101)
@@ -282,6 +323,8 @@ def main() -> None:
         train(args.variant, args.value, args.seed)
     elif args.command == "saturation":
         saturation(args.run_dir)
+    elif args.command == "flight-beta":
+        flight_beta(args.run_dir)
     elif args.command == "open-loop":
         open_loop(args.seed)
     else:
