@@ -27,7 +27,10 @@ patching the package in this process only:
 - ``beta-mean 0``: the flight Betas parametrised by their mode mu = sigmoid(x_1) and an excess
   concentration s = softplus(x_2) (alpha = 1 + mu s, beta = 1 + (1 - mu) s) instead of
   alpha = 1 + softplus(x_1), beta = 1 + softplus(x_2), whose edges (one concentration at 1, the
-  other large) are where the learned flights end.
+  other large) are where the learned flights end;
+- ``flight-only-cartesian-slot 0``: ``flight-only`` with the Cartesian flight of
+  ``linear-cartesian`` and the per-slot baseline of ``flight-slot`` (sigmoid head): the flight alone
+  under the most favourable of these changes.
 
 Usage (from the repository root; a run takes about 10 minutes on one core)::
 
@@ -74,6 +77,10 @@ class _ScaledFlight(nn.Module):
 
 def patch(variant: str, value: float) -> None:
     """Apply one pilot's change to the package (this process only)."""
+    if variant == "flight-only-cartesian-slot":
+        for part in ("flight-only", "linear-cartesian", "flight-slot"):
+            patch(part, value)
+        return
     from sb3_fed.distributions import HybridDistribution
     from sb3_fed.experiments import models
     from sb3_fed.fedpg.policies import FedPolicy
@@ -205,6 +212,8 @@ def train(variant: str, value: float, seed: int) -> None:
 
     joint = variant == "joint-slot"
     head = "linear" if variant.startswith("linear") else "sigmoid"
+    if variant == "flight-only-cartesian-slot":
+        head = "sigmoid"
     config = StudyConfig(method="fedpg-ap", head=head, credit="joint" if joint else "factored")
     study_dir, best = (JOINT_DIR, JOINT_BEST) if joint else (STUDY_DIR, BEST_TRIAL)
     study = optuna.load_study(study_name=study_dir.name, storage=f"sqlite:///{study_dir / 'study.db'}")
@@ -223,6 +232,7 @@ def train(variant: str, value: float, seed: int) -> None:
         "flight-only": "flightonly_t12",
         "local-flight-only": "localflightonly_t12",
         "beta-mean": "betamean_t12",
+        "flight-only-cartesian-slot": "flightonlycartslot_t12",
     }
     spec = trial_spec(config, params, names[variant], seed)
     run_dir = HERE / spec.run_id
@@ -310,7 +320,7 @@ def open_loop(seed: int, directions: int = 16, distances: tuple[float, ...] = (0
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("command", choices=["train", "decompose", "saturation", "flight-beta", "open-loop"])
-    parser.add_argument("variant", choices=["flight-gain", "sgd", "body-lr", "flight-slot", "joint-slot", "linear", "linear-cartesian", "flight-only", "local-flight-only", "beta-mean", "none"])
+    parser.add_argument("variant", choices=["flight-gain", "sgd", "body-lr", "flight-slot", "joint-slot", "linear", "linear-cartesian", "flight-only", "local-flight-only", "beta-mean", "flight-only-cartesian-slot", "none"])
     parser.add_argument("value", type=float)
     parser.add_argument("run_dir", nargs="?")
     parser.add_argument("--seed", type=int, default=101)
