@@ -30,7 +30,11 @@ patching the package in this process only:
   other large) are where the learned flights end;
 - ``flight-only-cartesian-slot 0``: ``flight-only`` with the Cartesian flight of
   ``linear-cartesian`` and the per-slot baseline of ``flight-slot`` (sigmoid head): the flight alone
-  under the most favourable of these changes.
+  under the most favourable of these changes;
+- ``cartesian-slot 0``: the Cartesian flight and the per-slot baseline with the phases learned
+  as usual (factored credit, sigmoid head);
+- ``cartesian-slot-detach 0``: the same, with the phase outputs of the head reading a detached
+  copy of the last hidden layer, so that only the flight trains the hidden layers.
 
 Usage (from the repository root; a run takes about 10 minutes on one core)::
 
@@ -75,11 +79,46 @@ class _ScaledFlight(nn.Module):
         return torch.cat([out[..., : self.k] * self.gain, out[..., self.k :]], dim=-1)
 
 
+class _DetachedPhases(nn.Module):
+    """The head, with the phase outputs reading a detached copy of the last hidden layer.
+
+    The phases' gradient then reaches their own head rows only; the hidden layers learn from the
+    flight alone.
+    """
+
+    def __init__(self, linear: nn.Linear, k: int) -> None:
+        super().__init__()
+        self.linear, self.k = linear, k
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        weight, bias = self.linear.weight, self.linear.bias
+        flight = nn.functional.linear(x, weight[: self.k], bias[: self.k])
+        phases = nn.functional.linear(x.detach(), weight[self.k :], bias[self.k :])
+        return torch.cat([flight, phases], dim=-1)
+
+
 def patch(variant: str, value: float) -> None:
     """Apply one pilot's change to the package (this process only)."""
-    if variant == "flight-only-cartesian-slot":
-        for part in ("flight-only", "linear-cartesian", "flight-slot"):
+    if variant in ("flight-only-cartesian-slot", "cartesian-slot", "cartesian-slot-detach"):
+        parts = ("linear-cartesian", "flight-slot")
+        for part in ("flight-only",) * (variant == "flight-only-cartesian-slot") + parts:
             patch(part, value)
+        if variant == "cartesian-slot-detach":
+            from sb3_fed.distributions import HybridDistribution
+            from sb3_fed.fedpg.policies import FedPolicy
+
+            build = FedPolicy._build
+
+            def detached_build(self, lr_schedule):
+                build(self, lr_schedule)
+                if isinstance(self.action_dist, HybridDistribution):
+                    k = 2 * self.action_dist.flight_dim
+                    self.action_net = _DetachedPhases(self.action_net, k)  # not a Linear: per-node path
+                    self.optimizer = self.optimizer_class(
+                        self.parameters(), lr=lr_schedule(1), **self.optimizer_kwargs
+                    )
+
+            FedPolicy._build = detached_build
         return
     from sb3_fed.distributions import HybridDistribution
     from sb3_fed.experiments import models
@@ -212,7 +251,7 @@ def train(variant: str, value: float, seed: int) -> None:
 
     joint = variant == "joint-slot"
     head = "linear" if variant.startswith("linear") else "sigmoid"
-    if variant == "flight-only-cartesian-slot":
+    if variant in ("flight-only-cartesian-slot", "cartesian-slot", "cartesian-slot-detach"):
         head = "sigmoid"
     config = StudyConfig(method="fedpg-ap", head=head, credit="joint" if joint else "factored")
     study_dir, best = (JOINT_DIR, JOINT_BEST) if joint else (STUDY_DIR, BEST_TRIAL)
@@ -233,6 +272,8 @@ def train(variant: str, value: float, seed: int) -> None:
         "local-flight-only": "localflightonly_t12",
         "beta-mean": "betamean_t12",
         "flight-only-cartesian-slot": "flightonlycartslot_t12",
+        "cartesian-slot": "cartslot_t12",
+        "cartesian-slot-detach": "cartslotdetach_t12",
     }
     spec = trial_spec(config, params, names[variant], seed)
     run_dir = HERE / spec.run_id
@@ -320,7 +361,25 @@ def open_loop(seed: int, directions: int = 16, distances: tuple[float, ...] = (0
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("command", choices=["train", "decompose", "saturation", "flight-beta", "open-loop"])
-    parser.add_argument("variant", choices=["flight-gain", "sgd", "body-lr", "flight-slot", "joint-slot", "linear", "linear-cartesian", "flight-only", "local-flight-only", "beta-mean", "flight-only-cartesian-slot", "none"])
+    parser.add_argument(
+        "variant",
+        choices=[
+            "flight-gain",
+            "sgd",
+            "body-lr",
+            "flight-slot",
+            "joint-slot",
+            "linear",
+            "linear-cartesian",
+            "flight-only",
+            "local-flight-only",
+            "beta-mean",
+            "flight-only-cartesian-slot",
+            "cartesian-slot",
+            "cartesian-slot-detach",
+            "none",
+        ],
+    )
     parser.add_argument("value", type=float)
     parser.add_argument("run_dir", nargs="?")
     parser.add_argument("--seed", type=int, default=101)
