@@ -34,7 +34,9 @@ patching the package in this process only:
 - ``cartesian-slot 0``: the Cartesian flight and the per-slot baseline with the phases learned
   as usual (factored credit, sigmoid head);
 - ``cartesian-slot-detach 0``: the same, with the phase outputs of the head reading a detached
-  copy of the last hidden layer, so that only the flight trains the hidden layers.
+  copy of the last hidden layer, so that only the flight trains the hidden layers;
+- ``cartesian-slot-constant 0``: the same, with the phase outputs the head's phase bias alone (a
+  learned vector that does not depend on the state, as SB3's ``log_std``).
 
 Usage (from the repository root; a run takes about 10 minutes on one core)::
 
@@ -97,23 +99,48 @@ class _DetachedPhases(nn.Module):
         return torch.cat([flight, phases], dim=-1)
 
 
+class _ConstantPhases(nn.Module):
+    """The head, with the phase outputs a learned constant (the head's phase bias alone).
+
+    The flight outputs read the last hidden layer as before; the phase logits do not depend on
+    the state, like SB3's state-independent ``log_std``, so the hidden layers learn from the
+    flight alone and the phases are one vector per node (the bias is in the head: global).
+    """
+
+    def __init__(self, linear: nn.Linear, k: int) -> None:
+        super().__init__()
+        self.linear, self.k = linear, k
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        weight, bias = self.linear.weight, self.linear.bias
+        flight = nn.functional.linear(x, weight[: self.k], bias[: self.k])
+        phases = bias[self.k :].expand(*x.shape[:-1], -1)
+        return torch.cat([flight, phases], dim=-1)
+
+
 def patch(variant: str, value: float) -> None:
     """Apply one pilot's change to the package (this process only)."""
-    if variant in ("flight-only-cartesian-slot", "cartesian-slot", "cartesian-slot-detach"):
+    if variant in (
+        "flight-only-cartesian-slot",
+        "cartesian-slot",
+        "cartesian-slot-detach",
+        "cartesian-slot-constant",
+    ):
         parts = ("linear-cartesian", "flight-slot")
         for part in ("flight-only",) * (variant == "flight-only-cartesian-slot") + parts:
             patch(part, value)
-        if variant == "cartesian-slot-detach":
+        if variant in ("cartesian-slot-detach", "cartesian-slot-constant"):
             from sb3_fed.distributions import HybridDistribution
             from sb3_fed.fedpg.policies import FedPolicy
 
             build = FedPolicy._build
+            head = _DetachedPhases if variant == "cartesian-slot-detach" else _ConstantPhases
 
             def detached_build(self, lr_schedule):
                 build(self, lr_schedule)
                 if isinstance(self.action_dist, HybridDistribution):
                     k = 2 * self.action_dist.flight_dim
-                    self.action_net = _DetachedPhases(self.action_net, k)  # not a Linear: per-node path
+                    self.action_net = head(self.action_net, k)  # not a Linear: per-node path
                     self.optimizer = self.optimizer_class(
                         self.parameters(), lr=lr_schedule(1), **self.optimizer_kwargs
                     )
@@ -251,7 +278,12 @@ def train(variant: str, value: float, seed: int) -> None:
 
     joint = variant == "joint-slot"
     head = "linear" if variant.startswith("linear") else "sigmoid"
-    if variant in ("flight-only-cartesian-slot", "cartesian-slot", "cartesian-slot-detach"):
+    if variant in (
+        "flight-only-cartesian-slot",
+        "cartesian-slot",
+        "cartesian-slot-detach",
+        "cartesian-slot-constant",
+    ):
         head = "sigmoid"
     config = StudyConfig(method="fedpg-ap", head=head, credit="joint" if joint else "factored")
     study_dir, best = (JOINT_DIR, JOINT_BEST) if joint else (STUDY_DIR, BEST_TRIAL)
@@ -274,6 +306,7 @@ def train(variant: str, value: float, seed: int) -> None:
         "flight-only-cartesian-slot": "flightonlycartslot_t12",
         "cartesian-slot": "cartslot_t12",
         "cartesian-slot-detach": "cartslotdetach_t12",
+        "cartesian-slot-constant": "cartslotconstant_t12",
     }
     spec = trial_spec(config, params, names[variant], seed)
     run_dir = HERE / spec.run_id
@@ -377,6 +410,7 @@ def main() -> None:
             "flight-only-cartesian-slot",
             "cartesian-slot",
             "cartesian-slot-detach",
+            "cartesian-slot-constant",
             "none",
         ],
     )
