@@ -36,7 +36,9 @@ patching the package in this process only:
 - ``cartesian-slot-detach 0``: the same, with the phase outputs of the head reading a detached
   copy of the last hidden layer, so that only the flight trains the hidden layers;
 - ``cartesian-slot-constant 0``: the same, with the phase outputs the head's phase bias alone (a
-  learned vector that does not depend on the state, as SB3's ``log_std``).
+  learned vector that does not depend on the state, as SB3's ``log_std``);
+- ``cartesian-slot-constant-fast S``: the same, the phase vector a parameter of its own whose
+  step size is S times the others'.
 
 Usage (from the repository root; a run takes about 10 minutes on one core)::
 
@@ -118,8 +120,61 @@ class _ConstantPhases(nn.Module):
         return torch.cat([flight, phases], dim=-1)
 
 
+class _OwnConstantPhases(nn.Module):
+    """As :class:`_ConstantPhases`, with the phase logits a parameter of their own (own step size)."""
+
+    def __init__(self, linear: nn.Linear, k: int) -> None:
+        super().__init__()
+        self.linear, self.k = linear, k
+        self.phase_bias = nn.Parameter(linear.bias.detach()[k:].clone())
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        weight, bias = self.linear.weight, self.linear.bias
+        flight = nn.functional.linear(x, weight[: self.k], bias[: self.k])
+        return torch.cat([flight, self.phase_bias.expand(*x.shape[:-1], -1)], dim=-1)
+
+
+def _scaled_step_sizes() -> None:
+    """Optimizer groups may carry ``lr_scale``: their step size is the schedule's times it."""
+    import stable_baselines3.common.base_class as base_class
+    import stable_baselines3.common.utils as utils
+
+    import sb3_fed.gpomdp as gpomdp
+
+    def update_learning_rate(optimizer, learning_rate):
+        for group in optimizer.param_groups:
+            group["lr"] = learning_rate * group.get("lr_scale", 1.0)
+
+    utils.update_learning_rate = base_class.update_learning_rate = update_learning_rate
+    gpomdp.update_learning_rate = update_learning_rate
+
+
 def patch(variant: str, value: float) -> None:
     """Apply one pilot's change to the package (this process only)."""
+    if variant == "cartesian-slot-constant-fast":
+        patch("linear-cartesian", value)
+        patch("flight-slot", value)
+        _scaled_step_sizes()
+        from sb3_fed.distributions import HybridDistribution
+        from sb3_fed.fedpg.policies import FedPolicy
+
+        build = FedPolicy._build
+
+        def fast_phase_build(self, lr_schedule):
+            build(self, lr_schedule)
+            if isinstance(self.action_dist, HybridDistribution):
+                self.action_net = _OwnConstantPhases(self.action_net, 2 * self.action_dist.flight_dim)
+                lr = lr_schedule(1)
+                phase = [self.action_net.phase_bias]
+                rest = [q for q in self.parameters() if q is not self.action_net.phase_bias]
+                groups = [
+                    {"params": rest, "lr": lr, "lr_scale": 1.0},
+                    {"params": phase, "lr": lr * value, "lr_scale": value},
+                ]
+                self.optimizer = self.optimizer_class(groups, lr=lr, **self.optimizer_kwargs)
+
+        FedPolicy._build = fast_phase_build
+        return
     if variant in (
         "flight-only-cartesian-slot",
         "cartesian-slot",
@@ -307,6 +362,7 @@ def train(variant: str, value: float, seed: int) -> None:
         "cartesian-slot": "cartslot_t12",
         "cartesian-slot-detach": "cartslotdetach_t12",
         "cartesian-slot-constant": "cartslotconstant_t12",
+        "cartesian-slot-constant-fast": f"cartslotconstant{value:g}x_t12",
     }
     spec = trial_spec(config, params, names[variant], seed)
     run_dir = HERE / spec.run_id
@@ -411,6 +467,7 @@ def main() -> None:
             "cartesian-slot",
             "cartesian-slot-detach",
             "cartesian-slot-constant",
+            "cartesian-slot-constant-fast",
             "none",
         ],
     )
