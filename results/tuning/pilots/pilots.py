@@ -83,55 +83,54 @@ class _ScaledFlight(nn.Module):
         return torch.cat([out[..., : self.k] * self.gain, out[..., self.k :]], dim=-1)
 
 
-class _DetachedPhases(nn.Module):
-    """The head, with the phase outputs reading a detached copy of the last hidden layer.
+class _SplitHead(nn.Module):
+    """The head with its first ``k`` outputs (the flight's Beta parameters) read as usual and the
+    phase outputs given by :meth:`phases` (subclasses)."""
+
+    def __init__(self, linear: nn.Linear, k: int) -> None:
+        super().__init__()
+        self.linear, self.k = linear, k
+
+    def phases(self, x: torch.Tensor) -> torch.Tensor:
+        raise NotImplementedError
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        flight = nn.functional.linear(x, self.linear.weight[: self.k], self.linear.bias[: self.k])
+        return torch.cat([flight, self.phases(x)], dim=-1)
+
+
+class _DetachedPhases(_SplitHead):
+    """The phase outputs read a detached copy of the last hidden layer.
 
     The phases' gradient then reaches their own head rows only; the hidden layers learn from the
     flight alone.
     """
 
-    def __init__(self, linear: nn.Linear, k: int) -> None:
-        super().__init__()
-        self.linear, self.k = linear, k
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        weight, bias = self.linear.weight, self.linear.bias
-        flight = nn.functional.linear(x, weight[: self.k], bias[: self.k])
-        phases = nn.functional.linear(x.detach(), weight[self.k :], bias[self.k :])
-        return torch.cat([flight, phases], dim=-1)
+    def phases(self, x: torch.Tensor) -> torch.Tensor:
+        return nn.functional.linear(x.detach(), self.linear.weight[self.k :], self.linear.bias[self.k :])
 
 
-class _ConstantPhases(nn.Module):
-    """The head, with the phase outputs a learned constant (the head's phase bias alone).
+class _ConstantPhases(_SplitHead):
+    """The phase outputs are a learned constant (the head's phase bias alone).
 
-    The flight outputs read the last hidden layer as before; the phase logits do not depend on
-    the state, like SB3's state-independent ``log_std``, so the hidden layers learn from the
-    flight alone and the phases are one vector per node (the bias is in the head: global).
+    The phase logits do not depend on the state, like SB3's state-independent ``log_std``, so
+    the hidden layers learn from the flight alone and the phases are one vector (the bias is in
+    the head: global).
     """
 
-    def __init__(self, linear: nn.Linear, k: int) -> None:
-        super().__init__()
-        self.linear, self.k = linear, k
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        weight, bias = self.linear.weight, self.linear.bias
-        flight = nn.functional.linear(x, weight[: self.k], bias[: self.k])
-        phases = bias[self.k :].expand(*x.shape[:-1], -1)
-        return torch.cat([flight, phases], dim=-1)
+    def phases(self, x: torch.Tensor) -> torch.Tensor:
+        return self.linear.bias[self.k :].expand(*x.shape[:-1], -1)
 
 
-class _OwnConstantPhases(nn.Module):
+class _OwnConstantPhases(_SplitHead):
     """As :class:`_ConstantPhases`, with the phase logits a parameter of their own (own step size)."""
 
     def __init__(self, linear: nn.Linear, k: int) -> None:
-        super().__init__()
-        self.linear, self.k = linear, k
+        super().__init__(linear, k)
         self.phase_bias = nn.Parameter(linear.bias.detach()[k:].clone())
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        weight, bias = self.linear.weight, self.linear.bias
-        flight = nn.functional.linear(x, weight[: self.k], bias[: self.k])
-        return torch.cat([flight, self.phase_bias.expand(*x.shape[:-1], -1)], dim=-1)
+    def phases(self, x: torch.Tensor) -> torch.Tensor:
+        return self.phase_bias.expand(*x.shape[:-1], -1)
 
 
 def _scaled_step_sizes() -> None:
@@ -227,17 +226,7 @@ def patch(variant: str, value: float) -> None:
 
         models.policy_kwargs = sgd_kwargs
     elif variant == "body-lr":
-        import stable_baselines3.common.base_class as base_class
-        import stable_baselines3.common.utils as utils
-
-        import sb3_fed.gpomdp as gpomdp
-
-        def update_learning_rate(optimizer, learning_rate):
-            for group in optimizer.param_groups:
-                group["lr"] = learning_rate * group.get("lr_scale", 1.0)
-
-        utils.update_learning_rate = base_class.update_learning_rate = update_learning_rate
-        gpomdp.update_learning_rate = update_learning_rate
+        _scaled_step_sizes()
 
         def body_build(self, lr_schedule):
             build(self, lr_schedule)
