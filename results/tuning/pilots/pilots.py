@@ -148,76 +148,82 @@ def _scaled_step_sizes() -> None:
     gpomdp.update_learning_rate = update_learning_rate
 
 
+def _patch_head(make_head, phase_scale: float | None = None) -> None:
+    """Give every hybrid policy the head ``make_head(linear, k)`` (k = the flight's outputs) and an
+    optimizer over the new parameters; with ``phase_scale``, the head's own ``phase_bias`` steps
+    ``phase_scale`` times the others (needs :func:`_scaled_step_sizes`)."""
+    from sb3_fed.distributions import HybridDistribution
+    from sb3_fed.fedpg.policies import FedPolicy
+
+    build = FedPolicy._build
+
+    def head_build(self, lr_schedule):
+        build(self, lr_schedule)
+        if isinstance(self.action_dist, HybridDistribution):
+            self.action_net = make_head(
+                self.action_net, 2 * self.action_dist.flight_dim
+            )  # not a Linear: per-node path
+            lr = lr_schedule(1)
+            groups = list(self.parameters())
+            if phase_scale is not None:
+                own = self.action_net.phase_bias
+                groups = [
+                    {"params": [q for q in groups if q is not own], "lr": lr, "lr_scale": 1.0},
+                    {"params": [own], "lr": lr * phase_scale, "lr_scale": phase_scale},
+                ]
+            self.optimizer = self.optimizer_class(groups, lr=lr, **self.optimizer_kwargs)
+
+    FedPolicy._build = head_build
+
+
+#: the variants made of others, and the parts they apply first
+_COMBINED = {
+    "flight-only-cartesian-slot": ("flight-only", "linear-cartesian", "flight-slot"),
+    "cartesian-slot": ("linear-cartesian", "flight-slot"),
+    "cartesian-slot-detach": ("linear-cartesian", "flight-slot"),
+    "cartesian-slot-constant": ("linear-cartesian", "flight-slot"),
+    "cartesian-slot-constant-fast": ("linear-cartesian", "flight-slot"),
+}
+
+#: each variant's run folder (before ``_seedS``), formatted with the variant's value
+RUN_NAMES = {
+    "flight-gain": "flightgain{value:g}_t12",
+    "sgd": "sgd{value:g}",
+    "body-lr": "body{value:g}",
+    "flight-slot": "flightslot_t12",
+    "joint-slot": "jointslot_t13",
+    "linear": "linear_t12",
+    "linear-cartesian": "linearcartesian_t12",
+    "flight-only": "flightonly_t12",
+    "local-flight-only": "localflightonly_t12",
+    "beta-mean": "betamean_t12",
+    "flight-only-cartesian-slot": "flightonlycartslot_t12",
+    "cartesian-slot": "cartslot_t12",
+    "cartesian-slot-detach": "cartslotdetach_t12",
+    "cartesian-slot-constant": "cartslotconstant_t12",
+    "cartesian-slot-constant-fast": "cartslotconstant{value:g}x_t12",
+}
+
+
 def patch(variant: str, value: float) -> None:
     """Apply one pilot's change to the package (this process only)."""
-    if variant == "cartesian-slot-constant-fast":
-        patch("linear-cartesian", value)
-        patch("flight-slot", value)
-        _scaled_step_sizes()
-        from sb3_fed.distributions import HybridDistribution
-        from sb3_fed.fedpg.policies import FedPolicy
-
-        build = FedPolicy._build
-
-        def fast_phase_build(self, lr_schedule):
-            build(self, lr_schedule)
-            if isinstance(self.action_dist, HybridDistribution):
-                self.action_net = _OwnConstantPhases(self.action_net, 2 * self.action_dist.flight_dim)
-                lr = lr_schedule(1)
-                phase = [self.action_net.phase_bias]
-                rest = [q for q in self.parameters() if q is not self.action_net.phase_bias]
-                groups = [
-                    {"params": rest, "lr": lr, "lr_scale": 1.0},
-                    {"params": phase, "lr": lr * value, "lr_scale": value},
-                ]
-                self.optimizer = self.optimizer_class(groups, lr=lr, **self.optimizer_kwargs)
-
-        FedPolicy._build = fast_phase_build
-        return
-    if variant in (
-        "flight-only-cartesian-slot",
-        "cartesian-slot",
-        "cartesian-slot-detach",
-        "cartesian-slot-constant",
-    ):
-        parts = ("linear-cartesian", "flight-slot")
-        for part in ("flight-only",) * (variant == "flight-only-cartesian-slot") + parts:
+    if variant in _COMBINED:
+        for part in _COMBINED[variant]:
             patch(part, value)
-        if variant in ("cartesian-slot-detach", "cartesian-slot-constant"):
-            from sb3_fed.distributions import HybridDistribution
-            from sb3_fed.fedpg.policies import FedPolicy
-
-            build = FedPolicy._build
-            head = _DetachedPhases if variant == "cartesian-slot-detach" else _ConstantPhases
-
-            def detached_build(self, lr_schedule):
-                build(self, lr_schedule)
-                if isinstance(self.action_dist, HybridDistribution):
-                    k = 2 * self.action_dist.flight_dim
-                    self.action_net = head(self.action_net, k)  # not a Linear: per-node path
-                    self.optimizer = self.optimizer_class(
-                        self.parameters(), lr=lr_schedule(1), **self.optimizer_kwargs
-                    )
-
-            FedPolicy._build = detached_build
+        if variant == "cartesian-slot-detach":
+            _patch_head(_DetachedPhases)
+        elif variant == "cartesian-slot-constant":
+            _patch_head(_ConstantPhases)
+        elif variant == "cartesian-slot-constant-fast":
+            _scaled_step_sizes()
+            _patch_head(_OwnConstantPhases, phase_scale=value)
         return
-    from sb3_fed.distributions import HybridDistribution
     from sb3_fed.experiments import models
     from sb3_fed.fedpg.policies import FedPolicy
 
     build = FedPolicy._build
     if variant == "flight-gain":
-
-        def flight_build(self, lr_schedule):
-            build(self, lr_schedule)
-            if isinstance(self.action_dist, HybridDistribution):
-                k = 2 * self.action_dist.flight_dim
-                self.action_net = _ScaledFlight(self.action_net, k, value)  # not a Linear: per-node path
-                self.optimizer = self.optimizer_class(
-                    self.parameters(), lr=lr_schedule(1), **self.optimizer_kwargs
-                )
-
-        FedPolicy._build = flight_build
+        _patch_head(lambda linear, k: _ScaledFlight(linear, k, value))
     elif variant == "sgd":
         kwargs = models.policy_kwargs
 
@@ -322,13 +328,6 @@ def train(variant: str, value: float, seed: int) -> None:
 
     joint = variant == "joint-slot"
     head = "linear" if variant.startswith("linear") else "sigmoid"
-    if variant in (
-        "flight-only-cartesian-slot",
-        "cartesian-slot",
-        "cartesian-slot-detach",
-        "cartesian-slot-constant",
-    ):
-        head = "sigmoid"
     config = StudyConfig(method="fedpg-ap", head=head, credit="joint" if joint else "factored")
     study_dir, best = (JOINT_DIR, JOINT_BEST) if joint else (STUDY_DIR, BEST_TRIAL)
     study = optuna.load_study(study_name=study_dir.name, storage=f"sqlite:///{study_dir / 'study.db'}")
@@ -336,24 +335,7 @@ def train(variant: str, value: float, seed: int) -> None:
     if variant == "sgd":  # one step size for master and nodes
         params.update(learning_rate=value, lr_mode="tied")
         params.pop("local_learning_rate", None)
-    names = {
-        "flight-gain": f"flightgain{value:g}_t12",
-        "sgd": f"sgd{value:g}",
-        "body-lr": f"body{value:g}",
-        "flight-slot": "flightslot_t12",
-        "joint-slot": "jointslot_t13",
-        "linear": "linear_t12",
-        "linear-cartesian": "linearcartesian_t12",
-        "flight-only": "flightonly_t12",
-        "local-flight-only": "localflightonly_t12",
-        "beta-mean": "betamean_t12",
-        "flight-only-cartesian-slot": "flightonlycartslot_t12",
-        "cartesian-slot": "cartslot_t12",
-        "cartesian-slot-detach": "cartslotdetach_t12",
-        "cartesian-slot-constant": "cartslotconstant_t12",
-        "cartesian-slot-constant-fast": f"cartslotconstant{value:g}x_t12",
-    }
-    spec = trial_spec(config, params, names[variant], seed)
+    spec = trial_spec(config, params, RUN_NAMES[variant].format(value=value), seed)
     run_dir = HERE / spec.run_id
     run_one(spec, run_dir)
     print(f"{variant} {value:g} seed {seed}: final {_final_rate(spec, run_dir, config):.1f} kbps")
@@ -441,24 +423,7 @@ def main() -> None:
     parser.add_argument("command", choices=["train", "decompose", "saturation", "flight-beta", "open-loop"])
     parser.add_argument(
         "variant",
-        choices=[
-            "flight-gain",
-            "sgd",
-            "body-lr",
-            "flight-slot",
-            "joint-slot",
-            "linear",
-            "linear-cartesian",
-            "flight-only",
-            "local-flight-only",
-            "beta-mean",
-            "flight-only-cartesian-slot",
-            "cartesian-slot",
-            "cartesian-slot-detach",
-            "cartesian-slot-constant",
-            "cartesian-slot-constant-fast",
-            "none",
-        ],
+        choices=[*RUN_NAMES, "none"],
     )
     parser.add_argument("value", type=float)
     parser.add_argument("run_dir", nargs="?")
