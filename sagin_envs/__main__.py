@@ -28,7 +28,15 @@ import numpy as np
 import sagin_envs  # noqa: F401  (registers SAGIN-Hotspot-v0)
 from sagin_envs.argtypes import non_negative_int, positive_int
 from sagin_envs.baselines import REFERENCE_POLICIES, evaluate_reference_policies, make_policy, rollout
-from sagin_envs.config import HANDOVERS, LINK_BUDGETS, LOS_MODELS, SAMPLERS, SATELLITE_STARTS, SystemConfig
+from sagin_envs.config import (
+    FLIGHT_MODELS,
+    HANDOVERS,
+    LINK_BUDGETS,
+    LOS_MODELS,
+    SAMPLERS,
+    SATELLITE_STARTS,
+    SystemConfig,
+)
 from sagin_envs.federation import make_federation
 from sagin_envs.files import atomic_path
 
@@ -40,6 +48,7 @@ _CHOICES = {
     "handover": HANDOVERS,
     "sampler": SAMPLERS,
     "satellite_start": SATELLITE_STARTS,
+    "flight": FLIGHT_MODELS,
 }
 _PROFILE_OPTIONS = {
     "fas_ratio": "probability that a user carries a fluid antenna (default 0.5)",

@@ -1,10 +1,16 @@
 """The hybrid action of a UAV-RIS relay (paper Eq. relay_action, constraints C3-C5).
 
-``Dict({"flight": Box(0, 1, (2,)), "ris": MultiDiscrete([C] * M)})``: flight[0] is the
-yaw as a fraction of a turn, flight[1] the flight distance as a fraction of v_max, and
-ris[m] the phase index c of element m (phi = 2 pi c / C). Malformed actions raise a
-``ValueError`` that says what is wrong; nothing is silently clipped except float
-rounding at the [0, 1] edges.
+``Dict({"flight": Box(0, 1, (2,)), "ris": MultiDiscrete([C] * M)})``; ris[m] is the phase
+index c of element m (phi = 2 pi c / C). The flight's meaning is the config's ``flight``
+form (:func:`sagin_envs.geometry.flight_displacement`):
+
+- ``"polar"`` (paper, C3-C4): flight[0] is the yaw as a fraction of a turn, flight[1] the
+  flight distance as a fraction of v_max; (any yaw, 0) hovers.
+- ``"cartesian"`` (beyond the paper): the displacement is v_max (2 flight - 1) per axis
+  (x, y), scaled down to length v_max when longer (C3); (0.5, 0.5) hovers.
+
+Malformed actions raise a ``ValueError`` that says what is wrong; nothing is silently
+clipped except float rounding at the [0, 1] edges.
 """
 
 from __future__ import annotations

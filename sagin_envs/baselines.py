@@ -32,7 +32,7 @@ import numpy as np
 
 from sagin_envs.channel import OnesLoS, free_space_gain
 from sagin_envs.config import SystemConfig
-from sagin_envs.geometry import fly
+from sagin_envs.geometry import flight_action, flight_displacement, fly
 from sagin_envs.simulator import PER_USER_FEATURES
 from sagin_envs.vector import SAGINVectorEnv
 
@@ -101,7 +101,8 @@ class AlignedHoverPolicy(_ReferencePolicy):
     """All RIS phases equal (index 0); the UAV flies to the active users' centroid and hovers.
 
     Each slot the UAV moves straight towards the centroid of the slot's active users (all
-    users when none is active), by at most v_max (C3), and stays once there. With the
+    users when none is active), by at most v_max (C3), and stays once there. The move is
+    encoded in the env's ``flight`` form (:func:`sagin_envs.geometry.flight_action`). With the
     paper's all-ones LoS equal phases add the LoS terms coherently, so this is what a
     designer without channel knowledge would do.
 
@@ -120,11 +121,7 @@ class AlignedHoverPolicy(_ReferencePolicy):
         return centroid - uav[:, :2]
 
     def __call__(self, obs: np.ndarray, info: dict[str, Any] | None = None) -> dict[str, np.ndarray]:
-        offset = self.centroid_offset(obs)
-        distance = np.linalg.norm(offset, axis=-1)
-        yaw = np.mod(np.arctan2(offset[:, 1], offset[:, 0]) / (2.0 * np.pi), 1.0)
-        step = np.minimum(distance, self.config.v_max) / self.config.v_max if self.config.v_max > 0 else 0.0
-        flight = np.stack([yaw, np.broadcast_to(step, yaw.shape)], axis=-1)
+        flight = flight_action(self.centroid_offset(obs), self.config)  # capped at v_max (C3)
         return self._action(flight, np.zeros((self.num_envs, self.config.n_elements)))
 
 
@@ -132,7 +129,7 @@ class CSIOraclePolicy(_ReferencePolicy):
     """Knows the slot's LR channel and the RU statistics; co-phases the RIS and flies greedily.
 
     Each slot, for every candidate move (hovering, and ``headings`` directions x ``speeds``
-    fractions of v_max), the oracle
+    fractions of v_max; told to the env in its ``flight`` form), the oracle
 
     1. co-phases the RIS for the users it serves (the slot's active users; all users if
        none is active): with c_m = h^LR_m e^{j phi_m} and user k's RU LoS s_{k,m}, it
@@ -194,8 +191,13 @@ class CSIOraclePolicy(_ReferencePolicy):
         self.channel = self.base.simulator.channel
         self.lookahead = isinstance(self.channel.los, OnesLoS) if lookahead is None else bool(lookahead)
         yaw, speed = np.meshgrid(np.arange(headings) / headings, speeds, indexing="ij")
-        #: candidate flight actions (1 + headings x len(speeds), 2); hovering first wins ties
+        #: candidate flight actions of the env's form (1 + headings x len(speeds), 2): hovering,
+        #: then headings x speeds; hovering first wins ties
         self.candidates = np.concatenate([np.zeros((1, 2)), np.stack([yaw.ravel(), speed.ravel()], axis=-1)])
+        if self.config.flight != "polar":
+            # the moves are defined in polar; encoding the same moves keeps both forms' choices equal
+            moves = flight_displacement(self.candidates, self.config.replace(flight="polar"))
+            self.candidates = flight_action(moves, self.config)
         self.half = np.asarray(self.config.area)
         axis = np.linspace(-1.0, 1.0, grid)
         x, y = np.meshgrid(axis * self.half[0], axis * self.half[1])

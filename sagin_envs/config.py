@@ -23,6 +23,7 @@ LOS_MODELS = ("ones", "upa")
 HANDOVERS = ("paper", "elevation")
 SAMPLERS = ("fast", "reference")
 SATELLITE_STARTS = ("pass_start", "random")
+FLIGHT_MODELS = ("polar", "cartesian")
 
 
 def _check_positive_int(name: str, value: Any) -> int:
@@ -138,6 +139,10 @@ class SystemConfig:
         satellite clock starts at t = 0, as the paper's formula) or ``"random"`` (a uniform
         offset within the pass, drawn at reset; with ``handover="elevation"`` episodes then
         see every part of a pass, not only its first T slots)
+    :param flight: form of the flight action, ``"polar"`` (paper, C3-C4: flight[0] is the yaw
+        as a fraction of a turn, flight[1] the distance as a fraction of v_max) or
+        ``"cartesian"`` (beyond the paper: displacement v_max (2 flight - 1) per axis, scaled
+        down to length v_max when longer, so (0.5, 0.5) hovers)
     """
 
     n_users: int = 10
@@ -166,6 +171,7 @@ class SystemConfig:
     handover: str = "paper"
     sampler: str = "fast"
     satellite_start: str = "pass_start"
+    flight: str = "polar"
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
@@ -206,6 +212,7 @@ class SystemConfig:
         _check_choice("handover", self.handover, HANDOVERS)
         _check_choice("sampler", self.sampler, SAMPLERS)
         _check_choice("satellite_start", self.satellite_start, SATELLITE_STARTS)
+        _check_choice("flight", self.flight, FLIGHT_MODELS)
 
     # Derived quantities of the link budget (paper Sec. II.D and Table I).
     @property

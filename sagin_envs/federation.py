@@ -50,6 +50,7 @@ import gymnasium as gym
 import numpy as np
 
 from sagin_envs.config import HotspotProfile, SystemConfig
+from sagin_envs.geometry import hover_action
 from sagin_envs.hotspot import build_config
 from sagin_envs.vector import SAGINVectorEnv
 
@@ -252,9 +253,10 @@ def collect_node_statistics(
 ) -> NodeStatistics:
     """A node's report: statistics of ``episodes`` seeded episodes of its own env.
 
-    The UAV hovers with all phases 0 (user positions, FAS flags and activations do not
-    depend on the action). With a :class:`SAGINVectorEnv` the episodes run as its copies
-    in one batch (``episodes`` is then its ``num_envs``); a single env runs them in turn.
+    The UAV hovers (the hover action of the env's ``flight`` form) with all phases 0 (user
+    positions, FAS flags and activations do not depend on the action). With a
+    :class:`SAGINVectorEnv` the episodes run as its copies in one batch (``episodes`` is then
+    its ``num_envs``); a single env runs them in turn.
 
     :param env: the node's env (single ``SAGIN-Hotspot-v0`` or a ``SAGINVectorEnv``)
     :param episodes: number of episodes (>= 1)
@@ -268,7 +270,7 @@ def collect_node_statistics(
             raise ValueError(f"episodes must equal the vector env's num_envs={base.num_envs}, got {episodes}")
         return _vector_statistics(base, seed)
     config = base.config
-    hover = {"flight": np.zeros(2, np.float32), "ris": np.zeros(config.n_elements, np.int64)}
+    hover = {"flight": hover_action(config).astype(np.float32), "ris": np.zeros(config.n_elements, np.int64)}
     positions, fas, active = [], [], []
     for episode in range(episodes):
         _, info = env.reset(seed=seed + episode)
@@ -283,7 +285,7 @@ def collect_node_statistics(
 def _vector_statistics(env: SAGINVectorEnv, seed: int) -> NodeStatistics:
     config = env.config
     hover = {
-        "flight": np.zeros((env.num_envs, 2), np.float32),
+        "flight": np.tile(hover_action(config).astype(np.float32), (env.num_envs, 1)),
         "ris": np.zeros((env.num_envs, config.n_elements), np.int64),
     }
     _, info = env.reset(seed=seed)

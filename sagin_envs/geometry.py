@@ -3,7 +3,8 @@
 - Users (Sec. II.A "Users Distribution"): fixed within an episode, drawn at reset from
   the hotspot's Gaussian cluster and clipped to the area.
 - UAV (Eq. coord_relay, constraints C1-C4): p[t+1] = p[t] + v e(theta), clipped to the
-  area, fixed altitude.
+  area, fixed altitude; the flight action is polar (paper) or, with ``flight="cartesian"``,
+  a per-axis displacement (:func:`flight_displacement`, :func:`flight_action`).
 - LEO satellite (Eq. LEO_p and its handover form): circular orbit in the x-z plane around
   the Earth's centre at [0, 0, -R^E]. The handover rule is a pluggable component chosen by
   name, so new rules can be added without touching the env.
@@ -52,22 +53,84 @@ def sample_activation(rng: np.random.Generator, activation_prob: np.ndarray, n_u
     return rng.random((activation_prob.shape[0], n_users)) < activation_prob[:, None]
 
 
+def flight_displacement(flight: np.ndarray, config: SystemConfig) -> np.ndarray:
+    """The horizontal displacement a flight action asks for (Eq. coord_relay, C3-C4).
+
+    ``config.flight == "polar"`` (paper): yaw theta = 2 pi flight[0] (mod 2 pi, C4) and
+    distance v = v_max flight[1] (C3), displacement v (cos theta, sin theta).
+    ``"cartesian"`` (beyond the paper): displacement v_max (2 flight - 1) per axis, scaled
+    down to length v_max when longer (C3), so flight = (0.5, 0.5) hovers.
+
+    :param flight: (B, 2) flight actions in [0, 1]
+    :param config: system configuration (v_max, flight form)
+    :return: (B, 2) displacement (dx, dy) in metres, of length at most v_max
+    """
+    flight = np.asarray(flight, dtype=np.float64)
+    if config.flight == "cartesian":
+        step = config.v_max * (2.0 * flight - 1.0)
+        return _cap(step, config.v_max)
+    theta = np.mod(2.0 * np.pi * flight[:, 0], 2.0 * np.pi)
+    distance = config.v_max * flight[:, 1]
+    return np.stack([distance * np.cos(theta), distance * np.sin(theta)], axis=-1)
+
+
+def flight_action(displacement: np.ndarray, config: SystemConfig) -> np.ndarray:
+    """The flight action that moves the UAV by ``displacement`` (inverse of :func:`flight_displacement`).
+
+    Lets a policy that plans a move (Eq. coord_relay) speak either flight form. A
+    displacement longer than v_max is capped at v_max in its direction (C3). ``"polar"``:
+    yaw mod(atan2(dy, dx) / (2 pi), 1) (C4) and distance min(|d|, v_max) / v_max (0 when
+    v_max = 0). ``"cartesian"``: (1 + d / v_max) / 2 per axis ((0.5, 0.5) when v_max = 0).
+
+    :param displacement: (B, 2) desired horizontal displacement (dx, dy) in metres
+    :param config: system configuration (v_max, flight form)
+    :return: (B, 2) float64 flight actions in [0, 1] of the config's form
+    """
+    displacement = np.asarray(displacement, dtype=np.float64)
+    v_max = config.v_max
+    if config.flight == "cartesian":
+        if v_max <= 0:
+            return np.full(displacement.shape, 0.5)
+        # clip only float rounding: the capped displacement is within v_max per axis
+        return np.clip(0.5 + 0.5 * _cap(displacement, v_max) / v_max, 0.0, 1.0)
+    distance = np.linalg.norm(displacement, axis=-1)
+    yaw = np.mod(np.arctan2(displacement[:, 1], displacement[:, 0]) / (2.0 * np.pi), 1.0)
+    step = np.minimum(distance, v_max) / v_max if v_max > 0 else np.zeros_like(distance)
+    return np.stack([yaw, step], axis=-1)
+
+
+def _cap(displacement: np.ndarray, v_max: float) -> np.ndarray:
+    """``displacement`` (B, 2) scaled down to length v_max where longer."""
+    length = np.linalg.norm(displacement, axis=-1, keepdims=True)
+    scale = np.divide(v_max, length, out=np.ones_like(length), where=length > v_max)
+    return displacement * scale
+
+
+def hover_action(config: SystemConfig) -> np.ndarray:
+    """The flight action that keeps the UAV in place: (0, 0) polar, (0.5, 0.5) cartesian.
+
+    :param config: system configuration (flight form)
+    :return: (2,) float64 flight action
+    """
+    return flight_action(np.zeros((1, 2)), config)[0]
+
+
 def fly(position: np.ndarray, flight: np.ndarray, config: SystemConfig) -> np.ndarray:
     """Move the UAV one slot (Eq. coord_relay) under constraints C1-C4.
 
-    flight[:, 0] in [0, 1] maps to the yaw theta = 2 pi flight[0] (mod 2 pi, C4) and
-    flight[:, 1] to the distance v = v_max flight[1] (C3). The new position is clipped to
-    the area (C1, C2); the altitude is unchanged.
+    The horizontal displacement is :func:`flight_displacement` of the config's flight form:
+    ``"polar"`` (paper) maps flight[:, 0] in [0, 1] to the yaw theta = 2 pi flight[0]
+    (mod 2 pi, C4) and flight[:, 1] to the distance v = v_max flight[1] (C3);
+    ``"cartesian"`` moves by v_max (2 flight - 1) per axis, scaled down to length v_max
+    when longer (C3). The new position is clipped to the area (C1, C2); the altitude is
+    unchanged.
 
     :param position: (B, 3) positions before the move
     :param flight: (B, 2) validated flight actions in [0, 1]
     :return: (B, 3) positions after the move
     """
-    theta = np.mod(2.0 * np.pi * flight[:, 0], 2.0 * np.pi)
-    distance = config.v_max * flight[:, 1]
     moved = position.copy()
-    moved[:, 0] += distance * np.cos(theta)
-    moved[:, 1] += distance * np.sin(theta)
+    moved[:, :2] += flight_displacement(flight, config)
     area = np.asarray(config.area)
     moved[:, :2] = np.clip(moved[:, :2], -area, area)
     return moved

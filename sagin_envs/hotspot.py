@@ -106,14 +106,23 @@ class SAGINHotspotEnv(gym.Env):
     carries a reconfigurable intelligent surface (RIS) of M elements (the reflected
     downlink of the paper, Sec. II). A fraction of the users carry fluid-antenna systems
     (FAS) with H1 x H2 ports and receive on their best port. Each slot the agent steers
-    the UAV (yaw and distance) and sets the M RIS phases to C discrete levels, to
-    maximise the mean downlink rate of the active users (problem (OP_obj), C1-C5).
+    the UAV (yaw and distance; a cartesian step with ``flight="cartesian"``) and sets the
+    M RIS phases to C discrete levels, to maximise the mean downlink rate of the active
+    users (problem (OP_obj), C1-C5).
 
     ## Action Space
     ``Dict({"flight": Box(0, 1, (2,), float32), "ris": MultiDiscrete([C] * M)})``:
-    flight[0] -> yaw theta = 2 pi flight[0] (C4), flight[1] -> distance v = v_max flight[1]
-    (C3), ris[m] = c -> phase phi_m = 2 pi c / C (C5). Malformed actions (wrong keys or
-    shapes, NaN, values outside the space) raise ``ValueError``.
+    ris[m] = c -> phase phi_m = 2 pi c / C (C5). The flight's form is the ``flight`` argument:
+
+    * ``"polar"`` (default, the paper): flight[0] -> yaw theta = 2 pi flight[0] (C4),
+      flight[1] -> distance v = v_max flight[1] (C3);
+    * ``"cartesian"`` (beyond the paper): displacement v_max (2 flight - 1) along (x, y),
+      scaled down to length v_max when longer (C3); (0.5, 0.5) hovers. A policy network
+      learns the step towards the users more easily in this form, which has no wrap-around
+      of the yaw at east.
+
+    Malformed actions (wrong keys or shapes, NaN, values outside the space) raise
+    ``ValueError``.
 
     The class attribute ``action_dynamics = {"flight": "dynamic", "ris": "immediate"}``
     declares that only the flight changes the next state: the phases of slot t act on r[t]
@@ -143,10 +152,10 @@ class SAGINHotspotEnv(gym.Env):
     ## Arguments
     Every field of :class:`sagin_envs.config.SystemConfig` (``n_users``, ``n_elements``,
     ``phase_levels``, ``ports``, ``fas_size``, ``horizon``, ``area``, ``uav_altitude``,
-    ``v_max``, ``link_budget``, ``los``, ``handover``, ``sampler``, ...), plus ``profile``
-    (a :class:`HotspotProfile` or a callable drawing one per episode), ``fas_ratio`` and
-    ``activation_prob`` (shortcuts for the default profile), ``config`` (a whole
-    ``SystemConfig``) and ``render_mode`` (``"rgb_array"``).
+    ``v_max``, ``link_budget``, ``los``, ``handover``, ``sampler``, ``flight``, ...), plus
+    ``profile`` (a :class:`HotspotProfile` or a callable drawing one per episode),
+    ``fas_ratio`` and ``activation_prob`` (shortcuts for the default profile), ``config``
+    (a whole ``SystemConfig``) and ``render_mode`` (``"rgb_array"``).
 
     ## Vectorized environment
     ``gym.make_vec("SAGIN-Hotspot-v0", num_envs=B, vectorization_mode="vector_entry_point")``

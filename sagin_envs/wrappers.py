@@ -13,7 +13,8 @@ Stock SB3 algorithms (PPO, A2C, ...) take a single ``Box``, ``Discrete`` or
   :class:`FlattenHybridVectorAction` does the same for a batched
   :class:`sagin_envs.vector.SAGINVectorEnv` (actions of shape (B, 2 + M)).
 * :class:`DiscretizeHybridAction` -> ``MultiDiscrete([n_headings, n_speeds] + [C] * M)``:
-  the flight action on a heading x speed grid, the phase indices passed through.
+  the flight move on a heading x speed grid (told to the env in its ``flight`` form, polar
+  or cartesian), the phase indices passed through.
 
 Both raise ``ValueError`` on malformed actions (wrong shape, NaN, values outside the
 space) instead of clipping them; only float rounding within ``ACTION_TOLERANCE`` of the
@@ -31,6 +32,8 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 from gymnasium.vector.utils import batch_space
+
+from sagin_envs.geometry import flight_action, flight_displacement
 
 __all__ = [
     "ACTION_DYNAMICS_KINDS",
@@ -228,7 +231,8 @@ class FlattenHybridAction(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
     ## Action Space
     ``Box(0, 1, (2 + M,), float32)``:
 
-    * ``a[0:2]`` -> ``flight`` unchanged (yaw and distance fractions, C3-C4);
+    * ``a[0:2]`` -> ``flight`` unchanged, in the env's ``flight`` form (polar: yaw and
+      distance fractions, C3-C4; cartesian: per-axis displacement fractions);
     * ``a[2 + m]`` = v -> phase index ``c = round(v (C - 1))`` of element m (ties up),
       i.e. the level grid is ``v = c / (C - 1)`` and Box value -> index -> Box is exact on
       the grid (C5: phi = 2 pi c / C).
@@ -352,6 +356,13 @@ class DiscretizeHybridAction(gym.ActionWrapper, gym.utils.RecordConstructorArgs)
       from hovering (s = 0) to full speed (s = n_speeds - 1) (C3);
     * ``a[2 + m]`` -> ``ris[m]``, the phase index of element m (C5).
 
+    The grid is polar in both flight forms. On an env made with ``flight="cartesian"``
+    (``env.unwrapped.config.flight``) the wrapper encodes the grid move (heading, distance)
+    as that env's cartesian flight action (:func:`sagin_envs.geometry.flight_action`), so a
+    bin moves the UAV as it does on a polar env (up to the float32 rounding of the action),
+    and :meth:`reverse_action` decodes a cartesian flight back to the nearest bins. The
+    helpers :func:`bins_to_flight` and :func:`flight_to_bins` are the polar form.
+
     Wrong shapes, non-integer values or indices out of range raise ``ValueError``.
 
     ## Observation Space, Rewards, Episode End
@@ -384,13 +395,37 @@ class DiscretizeHybridAction(gym.ActionWrapper, gym.utils.RecordConstructorArgs)
         self.action_space = spaces.MultiDiscrete(
             np.array([self.n_headings, self.n_speeds] + [self.phase_levels] * self.n_elements, dtype=np.int64)
         )
+        config = getattr(env.unwrapped, "config", None)
+        #: the wrapped env's flight form; the grid is polar, so other forms are converted
+        self.flight_form = getattr(config, "flight", "polar")
+        self._config = config
+        self._polar = config.replace(flight="polar") if self.flight_form != "polar" else None
 
     def bins_to_flight(self, bins: Any) -> np.ndarray:
-        """Flight bins (..., 2) -> float32 flight actions (..., 2), see :func:`bins_to_flight`."""
-        return bins_to_flight(bins, self.n_headings, self.n_speeds)
+        """Flight bins (..., 2) -> float32 flight actions (..., 2) of the env's form.
+
+        Polar: :func:`bins_to_flight`; cartesian: the same move encoded by
+        :func:`sagin_envs.geometry.flight_action`.
+        """
+        flight = bins_to_flight(bins, self.n_headings, self.n_speeds)
+        if self.flight_form == "polar":
+            return flight
+        moves = flight_displacement(flight.reshape(-1, 2), self._polar)
+        return flight_action(moves, self._config).reshape(flight.shape).astype(np.float32)
 
     def flight_to_bins(self, flight: Any) -> np.ndarray:
-        """Flight actions (..., 2) -> nearest int64 bins (..., 2), see :func:`flight_to_bins`."""
+        """Flight actions (..., 2) of the env's form -> nearest int64 bins (..., 2).
+
+        Polar: :func:`flight_to_bins`; cartesian: the move decoded by
+        :func:`sagin_envs.geometry.flight_displacement`, then its nearest bins.
+        """
+        if self.flight_form != "polar":
+            values = _as_float_array("flight", flight)
+            if values.ndim == 0 or values.shape[-1] != 2:
+                raise ValueError(f"flight must have shape (..., 2), got {values.shape}")
+            values = _check_unit_interval("flight", values)
+            moves = flight_displacement(values.reshape(-1, 2), self._config)
+            flight = flight_action(moves, self._polar).reshape(values.shape)
         return flight_to_bins(flight, self.n_headings, self.n_speeds)
 
     def action(self, action: Any) -> dict[str, np.ndarray]:

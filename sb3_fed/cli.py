@@ -45,6 +45,7 @@ from sb3_fed.common.constants import THRESHOLD_MODES
 from sb3_fed.experiments.backends import BACKENDS
 from sb3_fed.experiments.grid import (
     BUDGETS,
+    CREDITS,
     EXPERIMENTS,
     FIGURE_INDEX,
     METHODS,
@@ -329,6 +330,8 @@ def _cmd_tune(args: argparse.Namespace) -> int:
         budget=args.budget,
         head=None if learner else args.head,
         credit=None if learner else args.credit,
+        flight=args.flight,
+        phase_logits=args.phase_logits,
         seeds=tuple(args.seeds),
         n_trials=args.trials,
         eval_every=args.eval_every,
@@ -338,13 +341,15 @@ def _cmd_tune(args: argparse.Namespace) -> int:
         prune_share=args.prune_share,
     )
     if args.backend == "ray":
-        if args.workers != 1 or args.storage:
-            raise CliError("--workers and --storage apply to --backend local (Ray runs a trial per CPU)")
+        if args.workers != 1 or args.storage or args.baseline:
+            raise CliError(
+                "--workers, --storage and --baseline apply to --backend local (Ray runs a trial per CPU)"
+            )
         summary = run_study_ray(config, args.out, args.address)
     else:
         if args.address is not None:
             raise CliError("--address is the Ray cluster to join: it needs --backend ray")
-        summary = run_study(config, args.out, args.storage, args.workers, args.into)
+        summary = run_study(config, args.out, args.storage, args.workers, args.into, baseline=args.baseline)
     best = summary.get("best_value_kbps")
     if best is None:
         print(f"{config.name}: no trial completed yet")
@@ -599,14 +604,15 @@ def build_parser() -> argparse.ArgumentParser:
         "grid's); default: the --hparams file's, else linear"
     )
     credit_help = (
-        "credit of the phases (native methods): joint (the paper's GPOMDP estimator) or factored "
-        "(each slot's phases on that slot's reward, beyond the paper; docs/modules/credit.md)"
+        "credit of the action's parts (native methods): joint (the paper's GPOMDP estimator), factored "
+        "(each slot's phases on that slot's reward, beyond the paper) or factored-slot (the same, and the "
+        "flight's reward-to-go baselined per slot instead of per trace; docs/modules/credit.md)"
     )
 
     def add_hparams(sub: argparse.ArgumentParser) -> None:
         sub.add_argument("--hparams", metavar="NAME|PATH", help=hparams_help)
         sub.add_argument("--head", choices=("sigmoid", "linear"), help=head_help)
-        sub.add_argument("--credit", choices=("joint", "factored"), help=credit_help)
+        sub.add_argument("--credit", choices=CREDITS, help=credit_help)
 
     threshold_help = (
         "absolute (the paper's thresholds, default) or relative (multiples of the epoch's median gradient "
@@ -750,7 +756,27 @@ def build_parser() -> argparse.ArgumentParser:
         "--budget", choices=list(BUDGETS), default="paper", help="problem size of the trials (default paper)"
     )
     tune.add_argument("--head", choices=("sigmoid", "linear"), default="sigmoid", help=head_help)
-    tune.add_argument("--credit", choices=("joint", "factored"), default="joint", help=credit_help)
+    tune.add_argument("--credit", choices=CREDITS, default="joint", help=credit_help)
+    tune.add_argument(
+        "--flight",
+        choices=("polar", "cartesian"),
+        default="polar",
+        help="the env's flight action: polar (the paper's yaw and distance, default) or cartesian (a step "
+        "v_max (2 f - 1), beyond the paper; docs/envs.md)",
+    )
+    tune.add_argument(
+        "--baseline",
+        metavar="PATH",
+        help="a hyperparameter file whose entry for the method (with the study's head, credit, flight and "
+        "phase logits) a new study tries first, before the shipped defaults; e.g. an earlier study's best.yml",
+    )
+    tune.add_argument(
+        "--phase-logits",
+        choices=("state", "constant"),
+        default="state",
+        help="the RIS phase logits (native methods): state (head outputs, the paper's network, default) or "
+        "constant (one learned vector with its own step size, searched; docs/modules/fedpg.md)",
+    )
     tune.add_argument(
         "--trials", type=positive_int, default=16, help="trials to finish (default 16, every method)"
     )

@@ -13,6 +13,14 @@ can be credited with its own reward:
   ``"immediate"`` (they act on the step's own reward only, e.g. SAGIN's RIS phases) by that
   step's reward with a per-slot batch baseline, :func:`slot_baselined_rewards`; the
   ``"dynamic"`` ones (the flight) by A[t] as in the paper.
+- ``"factored-slot"`` (:class:`FactoredCredit` with ``dynamic_baseline="slot"``): the same for
+  the immediate components, and the dynamic ones by their reward-to-go with the per-slot batch
+  baseline and scale too, (R[i, t] - mean_i' R[i', t]) / std_i' R[i', t]
+  (:func:`dynamic_weights`), instead of the paper's per-trajectory normalisation. The paper's
+  A[t] subtracts one trace's mean over its own steps, so early steps (a long reward-to-go) get
+  positive weights and late ones negative whatever the action did; the per-slot baseline
+  compares traces at the same step, which is what says whether a move was better than the
+  batch's moves from the same slot.
 
 Why ``"factored"`` estimates the same gradient (GPOMDP's causality argument, per component):
 the term of an immediate component b_t and a later reward r[t'], t' > t, is
@@ -45,17 +53,21 @@ import torch as th
 from gymnasium import spaces
 
 from sagin_envs.wrappers import ACTION_DYNAMICS_KINDS, action_dynamics
-from sb3_fed.estimators import IW_MODES, gpomdp_weights, importance_weights
+from sb3_fed.estimators import IW_MODES, gpomdp_weights, importance_weights, reward_to_go
 from sb3_fed.rollout import TraceBatch, policy_log_probs
 
-CREDIT_RULES = ("joint", "factored")
+CREDIT_RULES = ("joint", "factored", "factored-slot")
+#: how the dynamic components' reward-to-go is centred and scaled (``normalize=True``)
+DYNAMIC_BASELINES = ("trajectory", "slot")
 DYNAMIC, IMMEDIATE = ACTION_DYNAMICS_KINDS
 
 __all__ = [
     "CREDIT_RULES",
+    "DYNAMIC_BASELINES",
     "CreditAssignment",
     "FactoredCredit",
     "JointCredit",
+    "dynamic_weights",
     "immediate_weights",
     "make_credit",
     "slot_baselined_rewards",
@@ -121,6 +133,42 @@ def immediate_weights(
     return (weights * mask).detach()
 
 
+def dynamic_weights(
+    rewards: th.Tensor,
+    mask: th.Tensor,
+    gamma: float,
+    baseline: str = "trajectory",
+    normalize: bool = True,
+    eps: float = 1e-8,
+    discount_weighting: bool = False,
+) -> th.Tensor:
+    """
+    Coefficients of a dynamic component's log-likelihood at step t: its reward-to-go, centred.
+
+    :param rewards: Rewards, shape (B, T).
+    :param mask: True on valid steps, shape (B, T).
+    :param gamma: Discount factor in (0, 1].
+    :param baseline: ``"trajectory"``: the paper's per-trajectory normalisation of the
+        reward-to-go (Sec. IV.A, :func:`~sb3_fed.estimators.gpomdp_weights`); ``"slot"``: the
+        per-slot batch baseline and scale of :func:`slot_baselined_rewards` applied to the
+        reward-to-go R[i, t] (a baseline that depends on t only, so the estimator keeps its
+        expectation up to the O(1/B) effect of the trace's own value, as the paper's).
+    :param normalize: Apply the baseline; False gives the raw reward-to-go for either.
+    :param eps: Added to the std.
+    :param discount_weighting: Multiply by gamma^t (the unbiased GPOMDP of E[sum_t gamma^t r[t]]).
+    :return: Coefficients, shape (B, T), zero on padded steps (detached).
+    """
+    if baseline not in DYNAMIC_BASELINES:
+        raise ValueError(f"baseline must be one of {DYNAMIC_BASELINES}, got {baseline!r}")
+    if baseline == "trajectory" or not normalize:
+        return gpomdp_weights(rewards, mask, gamma, normalize, eps, discount_weighting)
+    weights = slot_baselined_rewards(reward_to_go(rewards, mask, gamma), mask, eps)
+    if discount_weighting:
+        steps = th.arange(rewards.shape[-1], dtype=rewards.dtype, device=rewards.device)
+        weights = weights * gamma**steps
+    return (weights * mask).detach()
+
+
 def _components_first(log_probs: th.Tensor) -> th.Tensor:
     # A (B, T) tensor is the joint log-likelihood: one component.
     return log_probs.unsqueeze(0) if log_probs.dim() == 2 else log_probs
@@ -143,9 +191,19 @@ class CreditAssignment:
         ``component_log_probs`` rows.
     :param kinds: ``"dynamic"`` (weighted by the reward-to-go) or ``"immediate"`` (weighted by
         the step's own reward) for each component.
+    :param dynamic_baseline: How the dynamic components' reward-to-go is centred, one of
+        :data:`DYNAMIC_BASELINES` (see :func:`dynamic_weights`).
     """
 
-    def __init__(self, rule: str, components: Sequence[str], kinds: Sequence[str]):
+    def __init__(
+        self,
+        rule: str,
+        components: Sequence[str],
+        kinds: Sequence[str],
+        dynamic_baseline: str = "trajectory",
+    ):
+        if dynamic_baseline not in DYNAMIC_BASELINES:
+            raise ValueError(f"dynamic_baseline must be one of {DYNAMIC_BASELINES}, got {dynamic_baseline!r}")
         if rule not in CREDIT_RULES:
             raise ValueError(f"credit must be one of {CREDIT_RULES}, got {rule!r}")
         components, kinds = tuple(components), tuple(kinds)
@@ -161,6 +219,7 @@ class CreditAssignment:
         self.rule = rule
         self.components = components
         self.kinds = kinds
+        self.dynamic_baseline = dynamic_baseline
 
     @property
     def n_components(self) -> int:
@@ -174,6 +233,8 @@ class CreditAssignment:
 
     def __repr__(self) -> str:
         pairs = ", ".join(f"{c}={k}" for c, k in zip(self.components, self.kinds))
+        if self.dynamic_baseline != "trajectory":
+            pairs += f", dynamic_baseline={self.dynamic_baseline!r}"
         return f"{type(self).__name__}({pairs})"
 
     # --- estimator ----------------------------------------------------------------------
@@ -190,8 +251,9 @@ class CreditAssignment:
         """
         Coefficients of every component's log-likelihood at every step (no gradient flows through them).
 
-        Dynamic components get :func:`~sb3_fed.estimators.gpomdp_weights` (the paper's A[t]);
-        immediate ones :func:`immediate_weights` (r[t] with the per-slot batch baseline of
+        Dynamic components get :func:`dynamic_weights` (the paper's A[t], or the reward-to-go
+        with a per-slot baseline under ``dynamic_baseline="slot"``); immediate ones
+        :func:`immediate_weights` (r[t] with the per-slot batch baseline of
         :func:`slot_baselined_rewards` when ``normalize``).
 
         :param rewards: Rewards, shape (B, T).
@@ -205,7 +267,9 @@ class CreditAssignment:
         """
         rows: dict[str, th.Tensor] = {}
         if DYNAMIC in self.kinds:
-            rows[DYNAMIC] = gpomdp_weights(rewards, mask, gamma, normalize, eps, discount_weighting)
+            rows[DYNAMIC] = dynamic_weights(
+                rewards, mask, gamma, self.dynamic_baseline, normalize, eps, discount_weighting
+            )
         if IMMEDIATE in self.kinds:
             rows[IMMEDIATE] = immediate_weights(rewards, mask, gamma, normalize, eps, discount_weighting)
         return th.stack([rows[kind] for kind in self.kinds])
@@ -367,13 +431,20 @@ class FactoredCredit(CreditAssignment):
     over the batch's traces valid at t (:func:`slot_baselined_rewards`). It has the same
     expectation as the paper's estimator (see the module docstring) and less variance.
 
+    With ``dynamic_baseline="slot"`` (the rule ``"factored-slot"``) A_i[t] is replaced by the
+    reward-to-go with the per-slot batch baseline and scale,
+    (R_i[t] - mean_{i'} R_{i'}[t]) / (std_{i'} R_{i'}[t] + eps) (:func:`dynamic_weights`).
+
     :param declaration: The env's ``action_dynamics``, e.g.
         ``{"flight": "dynamic", "ris": "immediate"}``, in the order of the policy's
         ``component_log_probs`` rows.
+    :param dynamic_baseline: ``"trajectory"`` (the paper's A[t], rule ``"factored"``) or
+        ``"slot"`` (rule ``"factored-slot"``).
     """
 
-    def __init__(self, declaration: Mapping[str, str]) -> None:
-        super().__init__("factored", tuple(declaration), tuple(declaration.values()))
+    def __init__(self, declaration: Mapping[str, str], dynamic_baseline: str = "trajectory") -> None:
+        rule = "factored" if dynamic_baseline == "trajectory" else f"factored-{dynamic_baseline}"
+        super().__init__(rule, tuple(declaration), tuple(declaration.values()), dynamic_baseline)
 
 
 def _env_name(env: Any) -> str:
@@ -400,8 +471,8 @@ def make_credit(credit: str | CreditAssignment = "joint", env: Any = None) -> Cr
     """
     Build the credit assignment named ``credit`` for ``env``.
 
-    :param credit: ``"joint"`` (the paper, default) or ``"factored"`` (beyond the paper), or a
-        :class:`CreditAssignment`, returned as it is.
+    :param credit: ``"joint"`` (the paper, default), ``"factored"`` or ``"factored-slot"``
+        (beyond the paper), or a :class:`CreditAssignment`, returned as it is.
     :param env: The env whose ``action_dynamics`` declares the components (needed for
         ``"factored"``): an env id, a ``gymnasium.Env`` (wrapped or not), a Gymnasium
         ``VectorEnv`` or an SB3 ``VecEnv`` such as a FedPG model's ``env``.
@@ -417,7 +488,7 @@ def make_credit(credit: str | CreditAssignment = "joint", env: Any = None) -> Cr
     if credit == "joint":
         return JointCredit()
     if env is None:
-        raise ValueError("credit='factored' needs the env, whose action_dynamics declares the components")
+        raise ValueError(f"credit={credit!r} needs the env, whose action_dynamics declares the components")
     if isinstance(env, str):
         made = gym.make(env)
         try:
@@ -428,7 +499,7 @@ def make_credit(credit: str | CreditAssignment = "joint", env: Any = None) -> Cr
     declaration = action_dynamics(env)
     if declaration is None:
         raise ValueError(
-            f"credit='factored' needs the env to declare which action components affect the next state, "
+            f"credit={credit!r} needs the env to declare which action components affect the next state, "
             f"and {name} declares none. An env declares them with a class attribute action_dynamics "
             f"mapping each key of its Dict action space to {DYNAMIC!r} or {IMMEDIATE!r}, e.g. "
             f"SAGIN-Hotspot-v0's {{'flight': 'dynamic', 'ris': 'immediate'}} (docs/modules/credit.md). "
@@ -437,7 +508,7 @@ def make_credit(credit: str | CreditAssignment = "joint", env: Any = None) -> Cr
     action_space = _single_action_space(env)
     if not isinstance(action_space, spaces.Dict):
         raise ValueError(
-            f"credit='factored' needs a Dict action space with one entry per declared component "
+            f"credit={credit!r} needs a Dict action space with one entry per declared component "
             f"{sorted(declaration)}; {name}'s action space is {action_space} (an action wrapper such as "
             "FlattenHybridAction flattens it: give FedPG the Dict env)"
         )
@@ -446,4 +517,5 @@ def make_credit(credit: str | CreditAssignment = "joint", env: Any = None) -> Cr
         raise ValueError(
             f"{name}'s action_dynamics {declaration} must name exactly the keys {keys} of its action space"
         )
-    return FactoredCredit({key: declaration[key] for key in keys})
+    baseline = "slot" if credit == "factored-slot" else "trajectory"
+    return FactoredCredit({key: declaration[key] for key in keys}, dynamic_baseline=baseline)

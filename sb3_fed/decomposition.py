@@ -1,8 +1,8 @@
 """Which half of a learned hybrid policy holds it back: the flight or the RIS phases.
 
-A SAGIN action is a flight (yaw, distance; paper C3-C4) and a phase vector (C5). A learned
-policy that validates below the aligned-hover reference can fall short on either half, and
-its mean rate alone does not say which. Swapping one half at a time for the reference's says
+A SAGIN action is a flight (yaw, distance, paper C3-C4; or a Cartesian step) and a phase
+vector (C5). A learned policy that validates below the aligned-hover reference can fall short
+on either half, and its mean rate alone does not say which. Swapping one half at a time for the reference's says
 it, on the same fresh environments (the env's randomness does not depend on the actions, so
 every row is paired):
 

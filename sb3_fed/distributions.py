@@ -1,8 +1,8 @@
 """Action distributions for the hybrid UAV-flight / RIS-phase action (paper Sec. IV, V.A).
 
 The paper's policy (Sec. V.A) outputs two Beta distributions for the UAV flight control
-(yaw and distance, both in [0, 1]) and M = 120 Categorical distributions of C = 50 levels
-for the RIS phase shifts, so it samples 2 + M actions per decision step. This module gives
+(yaw and distance, or a Cartesian step with ``flight="cartesian"``, both in [0, 1]) and
+M = 120 Categorical distributions of C = 50 levels for the RIS phase shifts, so it samples 2 + M actions per decision step. This module gives
 those distributions as Stable-Baselines3 :class:`~stable_baselines3.common.distributions.Distribution`
 subclasses:
 
@@ -273,7 +273,7 @@ class HybridDistribution(Distribution):
     as floats. ``log_prob`` and ``entropy`` are the sums of the two parts, since the parts
     are independent given the state.
 
-    :param flight_dim: Number of continuous flight actions (2 in the paper: yaw, distance).
+    :param flight_dim: Number of continuous flight actions (2 in the paper: yaw, distance; or the x, y step of ``flight="cartesian"``).
     :param n_elements: Number of RIS elements M.
     :param n_levels: Number of phase levels C.
     :param output_activation: ``None`` (default, plain logits) or ``"sigmoid"`` (the paper's

@@ -32,8 +32,8 @@ from typing import Any
 
 import numpy as np
 import torch as th
-from stable_baselines3.common.utils import update_learning_rate
 
+from sb3_fed.common.step_sizes import update_learning_rate
 from sb3_fed.credit import CreditAssignment, FactoredCredit, JointCredit, make_credit
 from sb3_fed.estimators import check_finite, flat_grad, set_flat_grad
 from sb3_fed.local_round import EpochPlan, LocalEstimator, LocalRound, NodeTask

@@ -17,7 +17,10 @@ the N networks' layers into (N, out, in) tensors, so that
 The gradient of each node is returned as one flat vector in the order of ``policy.parameters()``
 (the order :func:`~sb3_fed.estimators.flat_grad` uses), so it drops into the code that used the
 autograd path. Parameters of the distribution that are not part of the MLP (the diagonal
-Gaussian's ``log_std``) are differentiated by autograd together with the loss.
+Gaussian's ``log_std``) are differentiated by autograd together with the loss. State-independent
+head outputs (the constant ``phase_logits`` of ``FedPolicy(phase_logits="constant")``) are
+written after the Linear head's outputs in every row, and their gradient is the head
+gradient's sum over the rows.
 
 The fast path applies to :class:`~sb3_fed.fedpg.policies.FedPolicy` with the default
 ``FlattenExtractor``, a ``policy_net`` of ``Linear`` layers each followed by Tanh, ReLU,
@@ -71,6 +74,8 @@ SUPPORTED_DISTRIBUTIONS = (
 )
 # Distribution parameters that live outside the MLP and are differentiated by autograd.
 EXTRA_PARAMETERS = ("log_std",)
+# State-independent head outputs, appended to the Linear head's outputs of every row.
+HEAD_CONSTANTS = ("phase_logits",)
 
 #: ``loss_fn(head_out, extra_params) -> losses``: head outputs (N, n, P), the stacked extra
 #: parameters by name (each (N, *shape)), the loss of every node (N,).
@@ -174,8 +179,8 @@ def _unsupported_reason(policy: nn.Module) -> str | None:
     if not isinstance(policy.action_net, nn.Linear) or policy.action_net.bias is None:
         return f"action_net is {type(policy.action_net).__name__}, not one Linear with bias"
     for name, _ in policy.named_parameters():
-        if not (name in EXTRA_PARAMETERS or name.startswith(("policy_net.", "action_net."))):
-            return f"parameter {name!r} is neither in the MLP nor one of {EXTRA_PARAMETERS}"
+        if not (name in EXTRA_PARAMETERS + HEAD_CONSTANTS or name.startswith(("policy_net.", "action_net."))):
+            return f"parameter {name!r} is neither in the MLP nor one of {EXTRA_PARAMETERS + HEAD_CONSTANTS}"
     return None
 
 
@@ -255,6 +260,8 @@ class StackedMLP:
         for name, _ in reference.named_parameters():
             if name in EXTRA_PARAMETERS:
                 self._slots.append(_Slot("extra", name=name))
+            elif name in HEAD_CONSTANTS:
+                self._slots.append(_Slot("constant", name=name))
             else:
                 module, kind = name.rsplit(".", 1)
                 self._slots.append(_Slot(kind, layer=module_layer[module]))
@@ -276,6 +283,17 @@ class StackedMLP:
             for slot in self._slots
             if slot.kind == "extra"
         }
+        #: the state-independent head outputs, (N, width) each, in the head's column order
+        self.constants: dict[str, th.Tensor] = {
+            slot.name: th.empty(
+                (self.n_nodes, getattr(reference, slot.name).numel()), dtype=th.float32, device=device
+            )
+            for slot in self._slots
+            if slot.kind == "constant"
+        }
+        #: the Linear head's outputs come first in a row of the head, then the constants
+        self.linear_head_width = int(reference.action_net.out_features)
+        self.head_width = self.linear_head_width + sum(c.shape[1] for c in self.constants.values())
         self.load(policies)
 
     @staticmethod
@@ -295,8 +313,8 @@ class StackedMLP:
 
     @property
     def widths(self) -> list[int]:
-        """Output width of every layer (hidden layers, then the head's P)."""
-        return [int(w.shape[1]) for w in self.weights]
+        """Output width of every layer (hidden layers, then the head's P, constants included)."""
+        return [int(w.shape[1]) for w in self.weights[:-1]] + [self.head_width]
 
     @property
     def features_dim(self) -> int:
@@ -319,6 +337,8 @@ class StackedMLP:
                         self.weights[slot.layer][node].copy_(param)
                     elif slot.kind == "bias":
                         self.biases[slot.layer][node].copy_(param)
+                    elif slot.kind == "constant":
+                        self.constants[slot.name][node].copy_(param.reshape(-1))
                     else:
                         self.extras[slot.name][node].copy_(param)
 
@@ -368,7 +388,12 @@ class StackedMLP:
                 self._linear_into(z, x, out.hidden[z])
                 _apply_activation_(activation, out.hidden[z])
                 x = out.hidden[z]
-            self._linear_into(self.n_layers - 1, x, out.head_out)
+            self._linear_into(self.n_layers - 1, x, out.head_out[..., : self.linear_head_width])
+            start = self.linear_head_width
+            for constant in self.constants.values():
+                stop = start + constant.shape[1]
+                out.head_out[..., start:stop].copy_(constant.unsqueeze(1).expand(-1, out.n_rows, -1))
+                start = stop
         return out.head_out
 
     def _linear_into(self, z: int, x: th.Tensor, out: th.Tensor) -> None:
@@ -403,12 +428,13 @@ class StackedMLP:
         No forward is recomputed: the hidden layers' derivatives come from their kept outputs.
 
         :param activations: What :meth:`forward` (or the sampling pass) kept.
-        :param grad_head: d loss / d head output, shape (N, n, P), zero on rows that do not count.
+        :param grad_head: d loss / d head output, shape (N, n, P), zero on rows that do not count
+            (the columns of the head constants are not used here, see :meth:`gradients`).
         :return: Per layer z, the gradients ``[dW_0, db_0, dW_1, db_1, ...]`` (float32), each
             (N, *param_shape).
         """
         with th.no_grad():
-            grad = grad_head.to(self.dtype)
+            grad = grad_head[..., : self.linear_head_width].to(self.dtype)
             inputs = [activations.inputs, *activations.hidden]
             grads: list[th.Tensor | None] = [None] * (2 * self.n_layers)
             for z in reversed(range(self.n_layers)):
@@ -438,7 +464,8 @@ class StackedMLP:
             found_closed = closed_form(activations.head_out)
             if found_closed is not None:
                 losses, grad_head = found_closed
-                return self._flat(self.backward(activations, grad_head), {}), losses.detach()
+                flat = self._flat(self.backward(activations, grad_head), {}, self._constant_grads(grad_head))
+                return flat, losses.detach()
         head = activations.head_out.detach().requires_grad_(True)
         extras = {name: value.detach().clone().requires_grad_(True) for name, value in self.extras.items()}
         with th.enable_grad():
@@ -454,14 +481,31 @@ class StackedMLP:
             name: th.zeros_like(value) if g is None else g
             for (name, value), g in zip(extras.items(), found[1:])
         }
-        return self._flat(self.backward(activations, grad_head), grad_extras), losses.detach()
+        flat = self._flat(self.backward(activations, grad_head), grad_extras, self._constant_grads(grad_head))
+        return flat, losses.detach()
 
-    def _flat(self, layer_grads: list[th.Tensor], grad_extras: dict[str, th.Tensor]) -> th.Tensor:
+    def _constant_grads(self, grad_head: th.Tensor) -> dict[str, th.Tensor]:
+        # a constant output is the same parameter in every row: its gradient sums the rows'
+        grads, start = {}, self.linear_head_width
+        for name, constant in self.constants.items():
+            stop = start + constant.shape[1]
+            grads[name] = grad_head[..., start:stop].sum(dim=1, dtype=th.float32)
+            start = stop
+        return grads
+
+    def _flat(
+        self,
+        layer_grads: list[th.Tensor],
+        grad_extras: dict[str, th.Tensor],
+        grad_constants: dict[str, th.Tensor],
+    ) -> th.Tensor:
         # (N, D) in the order of policy.parameters()
         pieces = []
         for slot in self._slots:
             if slot.kind == "extra":
                 pieces.append(grad_extras[slot.name].reshape(self.n_nodes, -1))
+            elif slot.kind == "constant":
+                pieces.append(grad_constants[slot.name])
             else:
                 index = 2 * slot.layer + (1 if slot.kind == "bias" else 0)
                 pieces.append(layer_grads[index].reshape(self.n_nodes, -1))

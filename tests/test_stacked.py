@@ -300,3 +300,42 @@ def test_closed_form_head_gradient_equals_autograd(output_activation):
     slow, slow_losses = stacked.gradients(activations, lambda head, extras: loss_fn(head, extras))
     _assert_gradients_close(fast, slow)
     th.testing.assert_close(fast_losses, slow_losses, rtol=1e-5, atol=1e-6)
+
+
+def _constant_phase_policies(**kwargs) -> list[FedPolicy]:
+    policies = _policies(HYBRID, phase_logits="constant", **kwargs)
+    for node, policy in enumerate(policies):
+        with th.no_grad():  # distinct phase vectors per node, so a mixed-up node shows
+            policy.phase_logits.copy_(th.linspace(-1.0, 1.0, policy.phase_logits.numel()) * (node + 1))
+    return policies
+
+
+@pytest.mark.parametrize("output_activation", [None, "sigmoid"])
+def test_constant_phase_logits_gradients_equal_autograd(output_activation):
+    # the phases are one vector per node, appended to the head's outputs; their gradient sums the rows
+    policies = _constant_phase_policies(output_activation=output_activation)
+    assert all(StackedMLP.supports(p) for p in policies)
+    traces = [_traces(p, seed=90 + n, horizon=HORIZON - n) for n, p in enumerate(policies)]
+    stacked = StackedMLP(policies)
+    grads, losses = _stacked_gpomdp(stacked, traces)
+    names = [name for name, _ in policies[0].named_parameters()]
+    assert names[0] == "phase_logits"  # registered on the policy: first in parameters()
+    n_phase = policies[0].phase_logits.numel()
+    for node, policy in enumerate(policies):
+        expected, loss = _reference_gradient(policy, traces[node])
+        _assert_gradients_close(grads[node], expected)
+        assert float(expected[:n_phase].abs().max()) > 0
+        assert float(losses[node]) == pytest.approx(loss, rel=1e-5, abs=1e-6)
+
+
+def test_constant_phase_logits_forward_equals_policy_forward():
+    policies = _constant_phase_policies()
+    stacked = StackedMLP(policies)
+    obs = th.rand((N_NODES, 11, *OBS.shape), generator=th.Generator().manual_seed(1))
+    head = stacked.forward(obs).head_out
+    assert head.shape == (N_NODES, 11, 2 * 2 + 4 * 3)
+    for node, policy in enumerate(policies):
+        with th.no_grad():
+            flight = policy.action_net(policy.policy_net(obs[node]))
+        assert th.equal(head[node, :, :4], flight)
+        assert th.equal(head[node, :, 4:], policy.phase_logits.detach().expand(11, -1))

@@ -115,8 +115,11 @@ RELATIVE_THRESHOLDS: dict[tuple[float, float], tuple[float, float]] = {
 PAPER_E0 = 1
 #: heads of the RIS logits (``FedPolicy(output_activation=...)``): None is the linear head
 OUTPUT_ACTIVATIONS: tuple[str | None, ...] = (None, "sigmoid")
-#: the GPOMDP estimator's credit of the phases (``FedPG(credit=...)``, :mod:`sb3_fed.credit`)
-CREDITS = ("joint", "factored")
+#: where the RIS phase logits come from (``FedPolicy(phase_logits=...)``): the head, or one vector
+PHASE_LOGITS = ("state", "constant")
+#: the GPOMDP estimator's credit rules (``FedPG(credit=...)``, :data:`sb3_fed.credit.CREDIT_RULES`;
+#: spelled out here so that describing runs needs no torch)
+CREDITS = ("joint", "factored", "factored-slot")
 #: the environments a run can train on: ``"sagin"`` (the paper's federation of hotspots,
 #: ``sagin_envs.make_federation``) or ``"CartPole-v1"`` (N identical nodes, FedPG-BR's benchmark)
 ENV_IDS = ("sagin", "CartPole-v1")
@@ -371,8 +374,9 @@ class RunSpec:
         config hash leaves it out
     :param output_activation: head of the RIS logits: None (linear) or ``"sigmoid"`` (the paper's
         "Sigmoid output", Sec. V.A; ``FedPolicy(output_activation=...)``)
-    :param credit: ``"joint"`` (the paper's GPOMDP estimator) or ``"factored"`` (phases credited
-        with their own slot's reward, :mod:`sb3_fed.credit`); native methods only
+    :param credit: ``"joint"`` (the paper's GPOMDP estimator), ``"factored"`` (phases credited
+        with their own slot's reward, :mod:`sb3_fed.credit`) or ``"factored-slot"`` (the same, and
+        the flight's reward-to-go baselined per slot); native methods only
     :param local_learning_rate: the nodes' step size (``FedPG(local_learning_rate=...)``); None:
         tied to ``learning_rate``. FedPG methods only
     :param iw_clip: truncation of the master's importance weights (``FedPG(iw_clip=...)``); None:
@@ -380,6 +384,10 @@ class RunSpec:
     :param adam_betas: Adam's (beta1, beta2) of the policy's optimizer
     :param adam_eps: Adam's eps (default 1e-5, SB3's ``ActorCriticPolicy`` value)
     :param head_gain: orthogonal-initialisation gain of the output head (``FedPolicy(head_gain=...)``)
+    :param phase_logits: ``"state"`` (the paper's network: the phase logits are head outputs) or
+        ``"constant"`` (one learned phase vector, ``FedPolicy(phase_logits=...)``); native methods only
+    :param phase_lr_scale: the constant phase vector's step size as a multiple of ``learning_rate``
+        (``FedPolicy(phase_lr_scale=...)``), in (0, 1e4]; 1 unless ``phase_logits="constant"``
     :param env_id: ``"sagin"`` (the paper's federation of ``n_hotspots`` hotspots) or
         ``"CartPole-v1"`` (``n_hotspots`` identical CartPole nodes, FedPG-BR's benchmark: FedPG's
         ``"MlpPolicy"`` with ReLU and ``inner_loop="fedpg_br"``; FedPG methods only, no ``env_kwargs``)
@@ -394,7 +402,7 @@ class RunSpec:
         nothing from the model's generators, so it does not change the training
     :param greedy_eval_episodes: episodes per greedy evaluation (seeded by run seed and epoch)
 
-    The twelve fields above came after the first stored results: at their defaults (the values
+    The fourteen fields above came after the first stored results: at their defaults (the values
     those results ran with, :data:`LATER_FIELDS`) they are left out of the config hash; the
     native-estimator ones are refused for the local-learner methods.
 
@@ -429,6 +437,8 @@ class RunSpec:
     adam_betas: tuple[float, float] = (0.9, 0.999)
     adam_eps: float = 1e-5
     head_gain: float = 0.01
+    phase_logits: str = "state"
+    phase_lr_scale: float = 1.0
     env_id: str = "sagin"
     aggregation: str = "mean"
     faults: tuple[tuple[int, str], ...] = ()
@@ -452,6 +462,8 @@ class RunSpec:
         "adam_betas": (0.9, 0.999),
         "adam_eps": 1e-5,
         "head_gain": 0.01,
+        "phase_logits": "state",
+        "phase_lr_scale": 1.0,
         "env_id": "sagin",
         "aggregation": "mean",
         "faults": (),
@@ -468,6 +480,8 @@ class RunSpec:
         "adam_betas",
         "adam_eps",
         "head_gain",
+        "phase_logits",
+        "phase_lr_scale",
     )
     #: of :data:`LATER_FIELDS`, those of FedPG's server and federation (not SVRPG's, not a local learner's)
     FEDPG_FIELDS = ("env_id", "aggregation", "faults", "greedy_eval_every")
@@ -560,6 +574,14 @@ class RunSpec:
         )
         set_(self, "adam_eps", check_float("adam_eps", self.adam_eps, 0.0, 1.0, low_open=True))
         set_(self, "head_gain", check_float("head_gain", self.head_gain, 0.0, 100.0, low_open=True))
+        check_choice("phase_logits", self.phase_logits, PHASE_LOGITS, "sources")
+        scale = check_float("phase_lr_scale", self.phase_lr_scale, 0.0, 1e4, low_open=True)
+        if scale != 1.0 and self.phase_logits != "constant":
+            raise ValueError(
+                f"phase_lr_scale={self.phase_lr_scale!r} needs phase_logits='constant' (the state-dependent "
+                "phase logits share the head's step size)"
+            )
+        set_(self, "phase_lr_scale", scale)
         if self.uses_local_learner:
             changed = [name for name in self.NATIVE_FIELDS if getattr(self, name) != self.LATER_FIELDS[name]]
             if changed:
@@ -1093,6 +1115,7 @@ __all__ = [
     "METHODS",
     "OUTPUT_ACTIVATIONS",
     "PAPER_THRESHOLD_PAIRS",
+    "PHASE_LOGITS",
     "RELATIVE_THRESHOLDS",
     "THRESHOLD_MODES",
     "Budget",

@@ -37,7 +37,8 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from sb3_fed.experiments.grid import CREDITS, METHODS, Budget, RunSpec, get_budget
+from sagin_envs.config import FLIGHT_MODELS
+from sb3_fed.experiments.grid import CREDITS, METHODS, PHASE_LOGITS, Budget, RunSpec, get_budget
 
 #: the Gymnasium id of the SAGIN hotspot env: the env key of the ``paper`` budget
 ENV_ID = "SAGIN-Hotspot-v0"
@@ -101,7 +102,8 @@ class Key:
 
 #: key -> what it sets and its range. The native keys are RunSpec fields (``head`` is
 #: ``output_activation``; ``adam_beta1/2`` are ``adam_betas``); the learner keys go to
-#: ``local_learner_kwargs`` (``learning_rate`` and ``gamma`` also to the RunSpec's own fields)
+#: ``local_learner_kwargs`` (``learning_rate`` and ``gamma`` also to the RunSpec's own fields);
+#: ``flight`` is the env's, added to the budget's ``env_kwargs``
 KEYS: dict[str, Key] = {
     "learning_rate": Key(
         "any", 0.0, 1.0, low_open=True, doc="step size (master and nodes, or the learner's)"
@@ -115,6 +117,11 @@ KEYS: dict[str, Key] = {
     "adam_beta2": Key(NATIVE, 0.0, 1.0, high_open=True, doc="Adam's beta2"),
     "adam_eps": Key(NATIVE, 0.0, 1.0, low_open=True, doc="Adam's eps"),
     "head_gain": Key(NATIVE, 0.0, 100.0, low_open=True, doc="initial gain of the output head"),
+    "phase_logits": Key(NATIVE, choices=PHASE_LOGITS, doc="phase logits from the head or one vector"),
+    "phase_lr_scale": Key(
+        NATIVE, 0.0, 1e4, low_open=True, doc="step size of the phase vector, x learning_rate"
+    ),
+    "flight": Key("any", choices=FLIGHT_MODELS, doc="the env's flight action (SystemConfig(flight=...))"),
     "ent_coef": Key(LEARNER, 0.0, 1.0, doc="entropy coefficient of PPO / A2C"),
     "gae_lambda": Key(LEARNER, 0.0, 1.0, doc="GAE lambda of PPO / A2C"),
     "max_grad_norm": Key(LEARNER, 0.0, 100.0, low_open=True, doc="gradient clipping of PPO / A2C"),
@@ -246,7 +253,8 @@ def spec_settings(entry: Mapping[str, Any], method: str, budget: str | Budget = 
     """The :class:`~sb3_fed.experiments.grid.RunSpec` fields of one file entry.
 
     Native methods: the keys are RunSpec fields (``head`` -> ``output_activation``,
-    ``adam_beta1/2`` -> ``adam_betas``, ``adam_eps``). Local learners: ``learning_rate``,
+    ``adam_beta1/2`` -> ``adam_betas``, ``adam_eps``). Every method: ``flight`` goes into
+    ``env_kwargs``, on top of the budget's. Local learners: ``learning_rate``,
     ``gamma`` and the learner keys go into ``local_learner_kwargs``, built on the budget's
     (:meth:`~sb3_fed.experiments.grid.Budget.learner_kwargs`); ``learning_rate`` and ``gamma``
     also set the RunSpec's own fields.
@@ -258,6 +266,8 @@ def spec_settings(entry: Mapping[str, Any], method: str, budget: str | Budget = 
     budget = get_budget(budget)
     values = dict(entry)
     out: dict[str, Any] = {}
+    if "flight" in values:  # the env's: on top of the budget's problem size
+        out["env_kwargs"] = {**budget.env_kwargs, "flight": values.pop("flight")}
     learner = _learner(method)
     if learner is not None:
         gamma = values.pop("gamma", 0.99)

@@ -122,6 +122,9 @@ def policy_kwargs(spec: RunSpec) -> dict[str, Any]:
         kwargs["output_activation"] = spec.output_activation
     if spec.head_gain != defaults["head_gain"]:
         kwargs["head_gain"] = spec.head_gain
+    if spec.phase_logits != defaults["phase_logits"]:
+        kwargs["phase_logits"] = spec.phase_logits
+        kwargs["phase_lr_scale"] = spec.phase_lr_scale
     if spec.adam_betas != defaults["adam_betas"] or spec.adam_eps != defaults["adam_eps"]:
         kwargs["optimizer_kwargs"] = {"betas": tuple(spec.adam_betas), "eps": spec.adam_eps}
     return kwargs

@@ -50,11 +50,12 @@ from typing import Any
 
 import numpy as np
 
+from sagin_envs.config import FLIGHT_MODELS
 from sagin_envs.files import atomic_path
 from sb3_fed.common.checks import check_choice, check_float, check_int, check_positive_int
 from sb3_fed.common.constants import PAPER_THRESHOLDS
 from sb3_fed.experiments import hparams as hp
-from sb3_fed.experiments.grid import CREDITS, METHODS, RELATIVE_THRESHOLDS, RunSpec, get_budget
+from sb3_fed.experiments.grid import CREDITS, METHODS, PHASE_LOGITS, RELATIVE_THRESHOLDS, RunSpec, get_budget
 
 #: the tuning federations and training seeds (the evaluation grid uses seeds 0-4, more from 5)
 TUNING_SEEDS = (100, 101, 102)
@@ -83,7 +84,13 @@ class StudyConfig:
     :param method: one of :data:`~sb3_fed.experiments.grid.METHODS`
     :param budget: the budget of every trial's runs (``paper`` for the study; ``test`` in tests)
     :param head: ``"sigmoid"`` or ``"linear"`` (native methods; None for the local learners)
-    :param credit: ``"joint"`` or ``"factored"`` (native methods; None for the local learners)
+    :param credit: ``"joint"``, ``"factored"`` or ``"factored-slot"`` (native methods; None for the
+        local learners)
+    :param flight: the env's flight action, ``"polar"`` (the paper's) or ``"cartesian"`` (beyond the
+        paper, ``SystemConfig(flight=...)``); every method
+    :param phase_logits: ``"state"`` (the paper's network) or ``"constant"`` (one learned phase
+        vector, ``FedPolicy(phase_logits=...)``; its step-size multiple ``phase_lr_scale`` is then
+        searched); native methods only
     :param seeds: tuning seeds (federation and training seed), all >= :data:`FIRST_TUNING_SEED`
     :param n_trials: trials to finish (complete or pruned), the same for every method
     :param eval_every: traces between periodic validations (default: a sixth of the budget)
@@ -100,6 +107,8 @@ class StudyConfig:
     budget: str = "paper"
     head: str | None = "sigmoid"
     credit: str | None = "joint"
+    flight: str = "polar"
+    phase_logits: str = "state"
     seeds: tuple[int, ...] = TUNING_SEEDS
     n_trials: int = 16
     eval_every: int | None = None
@@ -113,11 +122,17 @@ class StudyConfig:
         set_ = object.__setattr__
         check_choice("method", self.method, METHODS, "methods")
         budget = get_budget(self.budget)
+        check_choice("flight", self.flight, FLIGHT_MODELS, "flight forms")
+        check_choice("phase_logits", self.phase_logits, PHASE_LOGITS, "sources")
         if _is_learner(self.method):
-            if self.head not in (None, "sigmoid") or self.credit not in (None, "joint"):
+            if (
+                self.head not in (None, "sigmoid")
+                or self.credit not in (None, "joint")
+                or self.phase_logits != "state"
+            ):
                 raise ValueError(
-                    f"head and credit apply to the native methods only, not {self.method!r} "
-                    f"(got head={self.head!r}, credit={self.credit!r})"
+                    f"head, credit and phase_logits apply to the native methods only, not {self.method!r} "
+                    f"(got head={self.head!r}, credit={self.credit!r}, phase_logits={self.phase_logits!r})"
                 )
             set_(self, "head", None)
             set_(self, "credit", None)
@@ -145,11 +160,12 @@ class StudyConfig:
 
     @property
     def name(self) -> str:
-        """The study's name and folder: ``METHOD[-HEAD-CREDIT]-BUDGET``."""
-        parts = (
-            [self.method] + ([self.head, self.credit] if self.head else []) + [get_budget(self.budget).name]
+        """The study's name and folder: ``METHOD[-HEAD-CREDIT][-cartesian][-constant]-BUDGET``."""
+        parts = [self.method] + ([self.head, self.credit] if self.head else [])
+        parts += ["cartesian"] * (self.flight == "cartesian") + ["constant"] * (
+            self.phase_logits == "constant"
         )
-        return "-".join(str(p) for p in parts)
+        return "-".join(str(p) for p in [*parts, get_budget(self.budget).name])
 
     @property
     def points(self) -> int:
@@ -171,6 +187,7 @@ _STEP_SIZE = (1e-4, 5e-2)
 _IW_CLIP = (1.5, 100.0)
 _ADAM_EPS = (1e-8, 1e-3)
 _HEAD_GAIN = (1e-3, 1.0)
+_PHASE_LR_SCALE = (10.0, 3000.0)
 _GAMMAS = (0.9, 0.95, 0.98, 0.99, 0.995, 1.0)
 _BETA1S = (0.0, 0.5, 0.9)
 _BETA2S = (0.99, 0.999, 0.9999)
@@ -180,7 +197,8 @@ def sample_params(trial: Any, config: StudyConfig) -> dict[str, Any]:
     """Sample a trial's settings: only what the paper leaves open (docs/tuning.md).
 
     Native methods: the master's step size, the nodes' (tied or separate; FedPG methods), gamma,
-    the importance-weight truncation, Adam's beta1, beta2 and eps, and the head's initial gain.
+    the importance-weight truncation, Adam's beta1, beta2 and eps, the head's initial gain, and
+    with ``phase_logits="constant"`` the phase vector's step-size multiple.
     Local learners (PPO / A2C): their step size, gamma, entropy coefficient, GAE lambda and (PPO)
     clip range. The names are the hyperparameter file's keys (:data:`~sb3_fed.experiments.hparams.KEYS`),
     except ``lr_mode`` and ``iw_clip_off``.
@@ -208,24 +226,34 @@ def sample_params(trial: Any, config: StudyConfig) -> dict[str, Any]:
     trial.suggest_categorical("adam_beta2", list(_BETA2S))
     trial.suggest_float("adam_eps", *_ADAM_EPS, log=True)
     trial.suggest_float("head_gain", *_HEAD_GAIN, log=True)
+    if config.phase_logits == "constant":
+        trial.suggest_float("phase_lr_scale", *_PHASE_LR_SCALE, log=True)
     return dict(trial.params)
 
 
-def baseline_params(config: StudyConfig) -> tuple[str, dict[str, Any]] | None:
+def baseline_params(
+    config: StudyConfig, baseline: str | os.PathLike | None = None
+) -> tuple[str, dict[str, Any]] | None:
     """The settings a new study tries first: those a user gets today, as the study's params.
 
     The shipped file ``--hparams`` defaults to for the study's credit (``tuned`` or
     ``tuned-factored``), else ``untuned`` (the stored grid's settings), whichever has an entry
-    for the method at the budget with the study's head and credit. So the study answers whether
-    anything beats the shipped defaults on the tuning seeds. None for the local learners, or when
-    a value lies outside the search space.
+    for the method at the budget with the study's head, credit, flight and phase logits. So the
+    study answers whether anything beats the shipped defaults on the tuning seeds. ``baseline``,
+    a hyperparameter file (``sagin-fed tune --baseline PATH``), is tried before them: e.g. the
+    best settings of an earlier study on the same tuning seeds. None for the local learners, or
+    when a value lies outside the search space.
 
     :param config: the study
+    :param baseline: a hyperparameter file to look in first, or None
     :return: (the file's name, the params), or None
+    :raises ValueError: if ``baseline`` has no entry for the study (method, budget, head, credit,
+        flight and phase logits) or one outside the search space
     """
     if _is_learner(config.method):
         return None
-    for name in dict.fromkeys((hp.default_name(config.credit), "untuned")):
+    names = [baseline] if baseline is not None else []
+    for name in [*names, *dict.fromkeys((hp.default_name(config.credit), "untuned"))]:
         entry = hp.load(name).get(hp.env_key(config.budget), {}).get(config.method)
         if entry is None:
             continue
@@ -233,7 +261,13 @@ def baseline_params(config: StudyConfig) -> tuple[str, dict[str, Any]] | None:
             config.method, config.budget, **hp.spec_settings(entry, config.method, config.budget)
         )
         head = next(key for key, value in hp.HEADS.items() if value == spec.output_activation)
-        if head != config.head or spec.credit != config.credit:
+        flight = spec.env_kwargs.get("flight", "polar")
+        if (head, spec.credit, flight, spec.phase_logits) != (
+            config.head,
+            config.credit,
+            config.flight,
+            config.phase_logits,
+        ):
             continue
         params: dict[str, Any] = {"learning_rate": spec.learning_rate}
         if config.method != "svrpg":
@@ -247,13 +281,22 @@ def baseline_params(config: StudyConfig) -> tuple[str, dict[str, Any]] | None:
         params["adam_beta1"], params["adam_beta2"] = spec.adam_betas
         params["adam_eps"] = spec.adam_eps
         params["head_gain"] = spec.head_gain
+        if config.phase_logits == "constant":
+            params["phase_lr_scale"] = spec.phase_lr_scale
         floats = {"learning_rate": _STEP_SIZE, "local_learning_rate": _STEP_SIZE, "iw_clip": _IW_CLIP,
-                  "adam_eps": _ADAM_EPS, "head_gain": _HEAD_GAIN}  # fmt: skip
+                  "adam_eps": _ADAM_EPS, "head_gain": _HEAD_GAIN, "phase_lr_scale": _PHASE_LR_SCALE}  # fmt: skip
         inside = all(low <= params[key] <= high for key, (low, high) in floats.items() if key in params)
         inside &= (
             params["gamma"] in _GAMMAS and params["adam_beta1"] in _BETA1S and params["adam_beta2"] in _BETA2S
         )
-        return (name, params) if inside else None
+        if not inside and name == baseline:
+            raise ValueError(f"baseline {baseline}: its {config.method} entry lies outside the search space")
+        return (str(name), params) if inside else None
+    if baseline is not None:
+        raise ValueError(
+            f"baseline {baseline} has no {config.method} entry at {hp.env_key(config.budget)} with the study's "
+            f"head={config.head}, credit={config.credit}, flight={config.flight}, phase_logits={config.phase_logits}"
+        )
     return None
 
 
@@ -269,6 +312,10 @@ def file_settings(params: Mapping[str, Any], config: StudyConfig) -> dict[str, A
     values.pop("lr_mode", None)
     if config.head is not None:
         values = {"head": config.head, "credit": config.credit, **values}
+    if config.phase_logits != "state":
+        values["phase_logits"] = config.phase_logits
+    if config.flight != "polar":
+        values["flight"] = config.flight
     return hp.check_settings("<trial>", hp.env_key(config.budget), config.method, values)
 
 
@@ -650,6 +697,7 @@ def run_study(
     workers: int = 1,
     into: str | os.PathLike | None = None,
     progress: bool = True,
+    baseline: str | os.PathLike | None = None,
 ) -> dict[str, Any]:
     """Run (or resume) a study to ``config.n_trials`` finished trials and write the best settings.
 
@@ -660,6 +708,7 @@ def run_study(
     :param into: hyperparameter file the best settings are merged into (default
         ``OUT/tuned-HEAD-CREDIT.yml``, ``OUT/tuned-local.yml`` for the local learners)
     :param progress: print a line per finished trial
+    :param baseline: a hyperparameter file whose entry a new study tries first (:func:`baseline_params`)
     :return: the study's summary (also ``OUT/STUDY/study.json``)
     """
     workers = check_positive_int("workers", workers)
@@ -667,9 +716,9 @@ def run_study(
     study_dir.mkdir(parents=True, exist_ok=True)
     _check_study_file(study_dir, config)
     study = load_study(config, study_dir, storage)
-    baseline = baseline_params(config) if not study.get_trials(deepcopy=False) else None
-    if baseline is not None:  # a new study: the shipped settings first (counted in n_trials)
-        study.enqueue_trial(baseline[1], user_attrs={"baseline": baseline[0]})
+    first = baseline_params(config, baseline) if not study.get_trials(deepcopy=False) else None
+    if first is not None:  # a new study: the shipped (or given) settings first (counted in n_trials)
+        study.enqueue_trial(first[1], user_attrs={"baseline": first[0]})
     retried = recover_stale(study)
     if retried and progress:
         print(f"{config.name}: trials {retried} were left running by a killed process: retried")
@@ -703,13 +752,19 @@ def run_study(
     return finish_study(config, study, study_dir, into)
 
 
+#: StudyConfig fields added after the first studies, at the value those studies ran with
+_LATER_STUDY_FIELDS = {"flight": "polar", "phase_logits": "state"}
+
+
 def _check_study_file(study_dir: Path, config: StudyConfig) -> None:
     path = study_dir / STUDY_FILE
     record = {"config": config.to_dict()}
     if path.exists():
         stored = json.loads(path.read_text()).get("config")
         mine = {k: v for k, v in record["config"].items() if k != "n_trials"}
-        theirs = {k: v for k, v in (stored or {}).items() if k != "n_trials"}
+        # a study begun before a setting existed ran at its default
+        theirs = {**_LATER_STUDY_FIELDS, **(stored or {})}
+        theirs = {k: v for k, v in theirs.items() if k != "n_trials"}
         if theirs != mine:
             changed = sorted(k for k in set(mine) | set(theirs) if mine.get(k) != theirs.get(k))
             raise ValueError(

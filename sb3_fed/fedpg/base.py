@@ -49,6 +49,7 @@ from sb3_fed.callbacks import (
 from sb3_fed.common.checks import check_positive_int, check_range, check_rate
 from sb3_fed.common.constants import PAPER_TRACES
 from sb3_fed.common.federation import Federation
+from sb3_fed.common.step_sizes import update_learning_rate
 from sb3_fed.credit import CREDIT_RULES, CreditAssignment, make_credit
 from sb3_fed.estimators import IW_MODES, check_finite
 from sb3_fed.fedpg.policies import FedPolicy, policy_aliases
@@ -463,6 +464,16 @@ class FederatedAlgorithm(OnPolicyAlgorithm):
 
     def _update_learning_rates(self) -> None:
         self._update_learning_rate(self.policy.optimizer)
+
+    def _update_learning_rate(self, optimizers: list[th.optim.Optimizer] | th.optim.Optimizer) -> None:
+        """SB3's update of the step sizes from the schedule, keeping each group's ``lr_scale``.
+
+        :param optimizers: An optimizer or a list of them.
+        """
+        rate = self.lr_schedule(self._current_progress_remaining)
+        self.logger.record("train/learning_rate", rate)
+        for optimizer in optimizers if isinstance(optimizers, list) else [optimizers]:
+            update_learning_rate(optimizer, rate)
 
     def local_round(self) -> LocalRound:
         """

@@ -188,7 +188,9 @@ class FederatedPolicyGradient(FederatedAlgorithm):
         ``"factored"`` (beyond the paper): components the env declares as changing no state
         (``action_dynamics``, e.g. the RIS phases of ``SAGIN-Hotspot-v0``) by their own slot's
         reward, baselined by the batch mean at that slot; the same gradient in expectation, with
-        less variance (``docs/modules/credit.md``). An env that declares nothing is refused.
+        less variance (``docs/modules/credit.md``); ``"factored-slot"`` (beyond the paper): the
+        same, and the other components' reward-to-go baselined per slot too instead of per
+        trajectory. An env that declares nothing is refused.
         Native estimator only; used by the nodes and the SVRPG master alike.
     :param local_learner: None (the native GPOMDP estimator) or an SB3 ``OnPolicyAlgorithm`` subclass
         (PPO, A2C, sb3-contrib's TRPO, your own): each node then trains an instance of it on its env,

@@ -28,6 +28,7 @@ from stable_baselines3.common.torch_layers import BaseFeaturesExtractor, Flatten
 from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
 from torch import nn
 
+from sb3_fed.common.step_sizes import LR_SCALE
 from sb3_fed.distributions import (
     HybridDistribution,
     check_hybrid_action_space,
@@ -37,6 +38,8 @@ from sb3_fed.distributions import (
 
 #: the paper's hidden layers (Sec. V.A), FedPolicy's default ``net_arch`` (also for ``net_arch=None``)
 DEFAULT_NET_ARCH = (1024, 512, 256)
+#: where the RIS phase logits come from: ``"state"`` (the head, the paper) or ``"constant"``
+PHASE_LOGITS = ("state", "constant")
 
 
 class HybridActionBatch(list):
@@ -131,6 +134,20 @@ class FedPolicy(BasePolicy):
         default): the scale of the initial logits, hence how far from uniform the first phase
         and flight distributions start. The paper does not give it. Must be > 0; used only with
         ``ortho_init``.
+    :param phase_logits: Where the RIS phase logits come from (hybrid action only): ``"state"``
+        (default, the paper's network): rows of the output head, functions of the state;
+        ``"constant"`` (beyond the paper): one learned vector ``phase_logits`` of M x C logits that
+        does not read the state, as SB3's state-independent ``log_std`` of a Gaussian. The head then
+        gives the flight's Beta parameters only, so the hidden layers learn the flight alone and the
+        phases cannot saturate them. With the paper's all-ones line of sight one phase vector is
+        optimal in every state; under ``los="upa"`` the best phases depend on the geometry, which a
+        constant vector cannot follow. It starts at 0 (uniform phases) and belongs to the head's
+        layer of the partition (:meth:`layer_groups`).
+    :param phase_lr_scale: The step size of the constant phase logits, as a multiple of the
+        schedule's (an optimizer group with ``lr_scale``, :mod:`sb3_fed.common.step_sizes`): one
+        vector gets one gradient entry per slot of the batch, summed, while Adam's step does not
+        grow with it, so at the network's step size it barely moves in the paper's budget. Must be
+        finite and > 0; other than 1 only with ``phase_logits="constant"``.
     :param features_extractor_class: Features extractor to use.
     :param features_extractor_kwargs: Keyword arguments to pass to the features extractor.
     :param normalize_images: Whether to normalize images or not, dividing by 255.0 (True by default).
@@ -149,12 +166,27 @@ class FedPolicy(BasePolicy):
         output_activation: str | None = None,
         ortho_init: bool = True,
         head_gain: float = 0.01,
+        phase_logits: str = "state",
+        phase_lr_scale: float = 1.0,
         features_extractor_class: type[BaseFeaturesExtractor] = FlattenExtractor,
         features_extractor_kwargs: dict[str, Any] | None = None,
         normalize_images: bool = True,
         optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
         optimizer_kwargs: dict[str, Any] | None = None,
     ):
+        if phase_logits not in PHASE_LOGITS:
+            raise ValueError(f"phase_logits must be one of {PHASE_LOGITS}, got {phase_logits!r}")
+        if (
+            isinstance(phase_lr_scale, bool)
+            or not isinstance(phase_lr_scale, int | float)
+            or not 0 < phase_lr_scale < np.inf
+        ):
+            raise ValueError(f"phase_lr_scale must be a finite number > 0, got {phase_lr_scale!r}")
+        if phase_lr_scale != 1 and phase_logits != "constant":
+            raise ValueError(
+                f"phase_lr_scale={phase_lr_scale!r} needs phase_logits='constant' (the state-dependent "
+                "phase logits share the head's step size)"
+            )
         if (
             isinstance(head_gain, bool)
             or not isinstance(head_gain, int | float)
@@ -183,6 +215,13 @@ class FedPolicy(BasePolicy):
                 f"output_activation={output_activation!r} applies to the hybrid Dict action's RIS logits "
                 f"only; got action space {action_space}"
             )
+        if phase_logits != "state" and not self.is_hybrid:
+            raise ValueError(
+                f"phase_logits={phase_logits!r} applies to the hybrid Dict action's RIS logits only; "
+                f"got action space {action_space}"
+            )
+        self.phase_logits_source = phase_logits
+        self.phase_lr_scale = float(phase_lr_scale)
         self.net_arch = _check_net_arch(net_arch)
         self.activation_fn = activation_fn
         self.output_activation = output_activation
@@ -214,6 +253,12 @@ class FedPolicy(BasePolicy):
         self.log_std: nn.Parameter | None = None
         if isinstance(self.action_dist, DiagGaussianDistribution):
             self.action_net, self.log_std = self.action_dist.proba_distribution_net(latent_dim=in_dim)
+        elif isinstance(self.action_dist, HybridDistribution) and self.phase_logits_source == "constant":
+            # the head gives the Betas only; the phases are one vector, like log_std
+            self.action_net = nn.Linear(in_dim, 2 * self.action_dist.flight_dim)
+            self.phase_logits = nn.Parameter(
+                th.zeros(self.action_dist.n_elements * self.action_dist.n_levels), requires_grad=True
+            )
         elif isinstance(
             self.action_dist,
             HybridDistribution
@@ -234,7 +279,19 @@ class FedPolicy(BasePolicy):
             for module, gain in module_gains.items():
                 module.apply(partial(self.init_weights, gain=gain))
 
-        self.optimizer = self.optimizer_class(self.parameters(), lr=lr_schedule(1), **self.optimizer_kwargs)  # type: ignore[call-arg]
+        rate = lr_schedule(1)
+        groups: Any = self.parameters()
+        if hasattr(self, "phase_logits"):
+            others = [p for name, p in self.named_parameters() if name != "phase_logits"]
+            groups = [
+                {"params": others, "lr": rate, LR_SCALE: 1.0},
+                {
+                    "params": [self.phase_logits],
+                    "lr": rate * self.phase_lr_scale,
+                    LR_SCALE: self.phase_lr_scale,
+                },
+            ]
+        self.optimizer = self.optimizer_class(groups, lr=rate, **self.optimizer_kwargs)  # type: ignore[call-arg]
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()
@@ -246,6 +303,8 @@ class FedPolicy(BasePolicy):
                 output_activation=self.output_activation,
                 ortho_init=self.ortho_init,
                 head_gain=self.head_gain,
+                phase_logits=self.phase_logits_source,
+                phase_lr_scale=self.phase_lr_scale,
                 features_extractor_class=self.features_extractor_class,
                 features_extractor_kwargs=self.features_extractor_kwargs,
                 optimizer_class=self.optimizer_class,
@@ -262,6 +321,8 @@ class FedPolicy(BasePolicy):
         :return: The action distribution, parametrised.
         """
         params = self.action_net(latent_pi)
+        if hasattr(self, "phase_logits"):
+            params = th.cat([params, self.phase_logits.expand(*params.shape[:-1], -1)], dim=-1)
         if isinstance(self.action_dist, DiagGaussianDistribution):
             return self.action_dist.proba_distribution(params, self.log_std)
         return self.action_dist.proba_distribution(params)
@@ -406,7 +467,7 @@ class FedPolicy(BasePolicy):
         Group z < Z - 1 holds hidden layer z (its Linear weight and bias, and any parameters of
         the modules that follow it before the next Linear); group 0 also holds the features
         extractor's parameters. Group Z - 1 holds every output head (``action_net`` and, for
-        Box actions, ``log_std``), so the heads always move together. Every parameter of
+        Box actions, ``log_std``; the constant ``phase_logits``), so the heads always move together. Every parameter of
         ``named_parameters()`` is in exactly one group, in ``named_parameters()`` order.
 
         :return: ``Z`` lists of parameter names.
@@ -420,7 +481,7 @@ class FedPolicy(BasePolicy):
 
         groups: list[list[str]] = [[] for _ in range(self.n_layers)]
         for name, _ in self.named_parameters():
-            if name == "log_std":
+            if name in ("log_std", "phase_logits"):
                 groups[-1].append(name)
                 continue
             prefix = name.rsplit(".", 1)[0]
@@ -476,6 +537,7 @@ policy_aliases: dict[str, type[BasePolicy]] = {
 
 __all__ = [
     "DEFAULT_NET_ARCH",
+    "PHASE_LOGITS",
     "FedPolicy",
     "HybridActionBatch",
     "HybridMlpPolicy",

@@ -13,8 +13,8 @@ from typing import Any
 import numpy as np
 import torch as th
 from stable_baselines3.common.type_aliases import Schedule
-from stable_baselines3.common.utils import update_learning_rate
 
+from sb3_fed.common.step_sizes import update_learning_rate
 from sb3_fed.fedpg.base import FederatedAlgorithm
 from sb3_fed.fedpg.policies import FedPolicy
 from sb3_fed.local_round import LocalRound
@@ -49,7 +49,8 @@ class IndependentSVRPG(FederatedAlgorithm):
     :param iw: ``"trajectory"`` or ``"per_step"`` importance weights.
     :param iw_clip: Truncation of the importance weights, or None.
     :param inner_loop: ``"scsg"`` or ``"fedpg_br"`` inner-loop length convention.
-    :param credit: ``"joint"`` (the paper) or ``"factored"`` (beyond the paper), see :class:`~sb3_fed.fedpg.FedPG`.
+    :param credit: ``"joint"`` (the paper), ``"factored"`` or ``"factored-slot"`` (beyond the paper), see
+        :class:`~sb3_fed.fedpg.FedPG`.
     :param n_nodes: Number of nodes when ``env`` is a single env id / env / factory.
     :param env_kwargs: Keyword arguments of ``gym.make`` / ``gym.make_vec`` for env ids.
     :param max_episode_steps: Cap on a trace's length.

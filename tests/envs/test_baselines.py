@@ -86,6 +86,70 @@ def test_aligned_hover_matches_per_copy_in_the_vector_env():
         np.testing.assert_allclose(batched["flight"][b], single(obs[b], None)["flight"], atol=1e-6)
 
 
+def _trajectory(env, policy, seed):
+    obs, info = env.reset(seed=seed)
+    positions, actions = [info["uav_position"]], []
+    for _ in range(env.unwrapped.config.horizon):
+        actions.append(policy(obs, info))
+        obs, _, _, _, info = env.step(actions[-1])
+        positions.append(info["uav_position"])
+    return np.array(positions), actions
+
+
+@pytest.mark.parametrize("name", ["aligned-hover", "csi-oracle"])
+@pytest.mark.parametrize("seed", [0, 3])
+def test_policies_fly_the_same_trajectory_in_both_flight_forms(name, seed):
+    """The policies plan moves in metres and encode them in the env's form.
+
+    Tolerance: the action is float32, so each slot's move carries the float32 rounding of its
+    encoding (about 2^-24 v_max per axis in either form, a few um), accumulated over T = 30 slots.
+    """
+    paths = {}
+    for form in ("polar", "cartesian"):
+        env = gym.make("SAGIN-Hotspot-v0", flight=form)
+        paths[form], actions = _trajectory(env, make_policy(name, env), seed)
+        assert all(env.action_space.contains(action) for action in actions)
+    np.testing.assert_allclose(paths["cartesian"], paths["polar"], rtol=0, atol=1e-4)
+    moved = np.linalg.norm(np.diff(paths["polar"][:, :2], axis=0), axis=-1)
+    assert moved.max() > 11.9  # the episode does fly (at v_max = 12 m), not only hover
+
+
+def test_policies_speak_the_cartesian_form_in_the_vector_env():
+    vec = sagin_envs.SAGINVectorEnv(3, flight="cartesian")
+    obs, info = vec.reset(seed=1)
+    for name in ("aligned-hover", "csi-oracle"):
+        action = make_policy(name, vec)(obs, info)
+        assert action["flight"].shape == (3, 2) and action["flight"].dtype == np.float32
+        assert all(
+            vec.single_action_space.contains({"flight": f, "ris": r}) for f, r in zip(*action.values())
+        )
+    made = gym.make_vec(
+        "SAGIN-Hotspot-v0", num_envs=2, vectorization_mode="vector_entry_point", flight="cartesian"
+    )
+    assert made.unwrapped.config.flight == "cartesian"
+
+
+def test_polar_encodings_are_unchanged():
+    """Polar actions stay those of the paper-form code, bit for bit (stored results depend on them)."""
+    env = gym.make("SAGIN-Hotspot-v0")
+    obs, info = env.reset(seed=4)
+    offset = AlignedHoverPolicy(env).centroid_offset(obs)
+    yaw = np.mod(np.arctan2(offset[:, 1], offset[:, 0]) / (2.0 * np.pi), 1.0)
+    step = np.minimum(np.linalg.norm(offset, axis=-1), 12.0) / 12.0
+    np.testing.assert_array_equal(
+        AlignedHoverPolicy(env)(obs, info)["flight"], np.stack([yaw, step], axis=-1)[0].astype(np.float32)
+    )
+    yaw, speed = np.meshgrid(np.arange(16) / 16, [0.5, 1.0], indexing="ij")
+    expected = np.concatenate([np.zeros((1, 2)), np.stack([yaw.ravel(), speed.ravel()], axis=-1)])
+    np.testing.assert_array_equal(CSIOraclePolicy(env).candidates, expected)
+    cartesian = CSIOraclePolicy(gym.make("SAGIN-Hotspot-v0", flight="cartesian")).candidates
+    np.testing.assert_array_equal(cartesian[0], [0.5, 0.5])  # hovering first
+    # east at half and full speed, then north (heading 4 of 16) at half and full speed
+    np.testing.assert_allclose(
+        cartesian[[1, 2, 9, 10]], [[0.75, 0.5], [1.0, 0.5], [0.5, 0.75], [0.5, 1.0]], atol=1e-12
+    )
+
+
 def test_oracle_co_phases_the_ones_los():
     env = gym.make("SAGIN-Hotspot-v0")
     policy = CSIOraclePolicy(env)

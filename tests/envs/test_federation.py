@@ -110,6 +110,7 @@ def test_heterogeneity_validation_names_the_parameter(kwargs, name):
         ({"virtual_mixture": "blend"}, "virtual_mixture"),
         ({"n_users": 0}, "n_users"),
         ({"link_budget": "optimistic"}, "link_budget"),
+        ({"flight": "polarish"}, "flight must be one of ['polar', 'cartesian']"),
         ({"fas_ratio": 0.3}, "fas_ratio"),
         ({"profile": HotspotProfile()}, "profile"),
     ],
@@ -315,3 +316,38 @@ def test_node_report_is_what_node_statistics_holds_and_needs_only_that_node():
     assert reports[0] != reports[1]
     with pytest.raises(ValueError, match=r"node index in \[0, 2\]"):
         fresh.node_report(3)
+
+
+class _RecordUAV(gym.Wrapper):
+    """Keeps every ``uav_position`` the statistics rollout sees."""
+
+    def __init__(self, env: gym.Env) -> None:
+        super().__init__(env)
+        self.positions: list[np.ndarray] = []
+
+    def step(self, action):
+        out = self.env.step(action)
+        self.positions.append(out[-1]["uav_position"].copy())
+        return out
+
+
+def test_statistics_rollouts_hover_in_both_flight_forms():
+    """The rollouts hover in the env's own form, and the statistics do not depend on the form."""
+    kwargs = {"n_users": 3, "horizon": 4, "uav_start": (100.0, -50.0)}
+    reports = {}
+    for form in ("polar", "cartesian"):
+        env = _RecordUAV(gym.make("SAGIN-Hotspot-v0", flight=form, **kwargs))
+        reports[form] = collect_node_statistics(env, episodes=3, seed=2)
+        np.testing.assert_array_equal(np.array(env.positions)[:, :2], [[100.0, -50.0]] * 12)
+        vec = sagin_envs.SAGINVectorEnv(3, flight=form, **kwargs)
+        assert collect_node_statistics(vec, episodes=3, seed=2).n_samples == 9
+        np.testing.assert_array_equal(vec.simulator.uav[:, :2], [[100.0, -50.0]] * 3)  # after the last slot
+    assert reports["cartesian"] == reports["polar"]
+    polar, cartesian = make_federation(3, seed=1), make_federation(3, seed=1, flight="cartesian")
+    assert (
+        cartesian.config.flight == "cartesian"
+        and cartesian.make_env(0).unwrapped.config.flight == "cartesian"
+    )
+    assert cartesian.make_vec_env(1, 2).config.flight == "cartesian"
+    assert cartesian.make_virtual_env().unwrapped.config.flight == "cartesian"
+    assert cartesian.node_statistics() == polar.node_statistics()

@@ -12,7 +12,10 @@ from sagin_envs.config import HotspotProfile, SystemConfig
 from sagin_envs.geometry import (
     ElevationHandover,
     PaperHandover,
+    flight_action,
+    flight_displacement,
     fly,
+    hover_action,
     make_handover,
     sample_activation,
     sample_users,
@@ -78,6 +81,92 @@ def test_fly_moves_by_yaw_and_distance() -> None:
     np.testing.assert_array_equal(fly(start[:1], np.array([[0.3, 0.0]]), config), start[:1])
     edge = fly(np.array([[495.0, -498.0, 100.0]]), np.array([[0.875, 1.0]]), config)
     np.testing.assert_allclose(edge[0], [500.0, -500.0, 100.0])
+
+
+CARTESIAN = SystemConfig(v_max=12.0, flight="cartesian")
+
+
+def test_polar_fly_is_the_paper_formula_bit_for_bit() -> None:
+    rng = np.random.default_rng(3)
+    start = np.column_stack([rng.uniform(-400, 400, (64, 2)), np.full(64, 100.0)])
+    flight = rng.random((64, 2))
+    theta = np.mod(2.0 * np.pi * flight[:, 0], 2.0 * np.pi)
+    distance = 12.0 * flight[:, 1]
+    expected = start.copy()
+    expected[:, 0] += distance * np.cos(theta)
+    expected[:, 1] += distance * np.sin(theta)
+    np.testing.assert_array_equal(fly(start, flight, PAPER), expected)
+
+
+def test_flight_displacement_by_hand() -> None:
+    half = 12.0 / math.sqrt(2.0)
+    flight = np.array([[1.0, 0.5], [0.5, 0.0], [1.0, 1.0], [0.0, 0.0], [0.5, 0.5], [0.75, 0.5], [0.6, 0.3]])
+    expected = [[12.0, 0.0], [0.0, -12.0], [half, half], [-half, -half], [0.0, 0.0], [6.0, 0.0], [2.4, -4.8]]
+    np.testing.assert_allclose(flight_displacement(flight, CARTESIAN), expected, atol=1e-12)
+    polar = np.array([[0.0, 1.0], [0.25, 0.5], [0.5, 0.25], [0.125, 1.0], [1.0, 1.0], [0.3, 0.0]])
+    expected = [[12.0, 0.0], [0.0, 6.0], [-3.0, 0.0], [half, half], [12.0, 0.0], [0.0, 0.0]]
+    np.testing.assert_allclose(flight_displacement(polar, PAPER), expected, atol=1e-12)
+
+
+@pytest.mark.parametrize("form", ["polar", "cartesian"])
+def test_flight_action_inverts_flight_displacement(form: str) -> None:
+    config = PAPER.replace(flight=form)
+    rng = np.random.default_rng(0)
+    angle, length = rng.uniform(0, 2 * np.pi, 200), 12.0 * np.sqrt(rng.random(200))
+    moves = np.column_stack([length * np.cos(angle), length * np.sin(angle)])
+    moves[:4] = [[0.0, 0.0], [12.0, 0.0], [0.0, -12.0], [-12.0 / math.sqrt(2)] * 2]  # hover and |d| = v_max
+    action = flight_action(moves, config)
+    assert action.shape == (200, 2) and np.all((action >= 0.0) & (action <= 1.0))
+    np.testing.assert_allclose(flight_displacement(action, config), moves, atol=1e-9)
+    # longer moves are capped at v_max in their direction (C3)
+    far = moves[4:] * (50.0 / np.linalg.norm(moves[4:], axis=-1, keepdims=True))
+    capped = flight_displacement(flight_action(far, config), config)
+    np.testing.assert_allclose(capped, far * (12.0 / 50.0), atol=1e-9)
+    np.testing.assert_allclose(
+        flight_action(np.array([[30.0, -40.0]]), config),
+        flight_action(np.array([[7.2, -9.6]]), config),
+        atol=1e-12,
+    )
+
+
+def test_hover_action_and_zero_v_max() -> None:
+    np.testing.assert_array_equal(hover_action(PAPER), [0.0, 0.0])
+    np.testing.assert_array_equal(hover_action(CARTESIAN), [0.5, 0.5])
+    moves = np.array([[3.0, 4.0], [-1.0, 0.0]])
+    np.testing.assert_array_equal(flight_action(moves, CARTESIAN.replace(v_max=0.0)), [[0.5, 0.5]] * 2)
+    np.testing.assert_allclose(
+        flight_action(moves, PAPER.replace(v_max=0.0)), [[math.atan2(4, 3) / (2 * np.pi), 0.0], [0.5, 0.0]]
+    )
+    # flight_action of the paper's hand cases (yaw of +y is a quarter turn; -y three quarters)
+    np.testing.assert_allclose(
+        flight_action(np.array([[0.0, 6.0], [0.0, -24.0]]), PAPER), [[0.25, 0.5], [0.75, 1.0]]
+    )
+    np.testing.assert_allclose(
+        flight_action(np.array([[0.0, 6.0], [24.0, 0.0]]), CARTESIAN), [[0.5, 0.75], [1.0, 0.5]]
+    )
+
+
+def test_cartesian_fly_moves_at_most_v_max() -> None:
+    start = np.array([[0.0, 0.0, 100.0]] * 4)
+    flight = np.array([[1.0, 0.5], [0.5, 0.25], [1.0, 1.0], [0.5, 0.5]])
+    half = 12.0 / math.sqrt(2.0)
+    moved = fly(start, flight, CARTESIAN)
+    np.testing.assert_allclose(moved[:, :2], [[12.0, 0.0], [0.0, -6.0], [half, half], [0.0, 0.0]], atol=1e-12)
+    assert np.all(moved[:, 2] == 100.0)
+    rng = np.random.default_rng(1)
+    many = rng.random((10_000, 2))
+    many[:4] = [[0.0, 0.0], [1.0, 0.0], [0.0, 1.0], [1.0, 1.0]]  # the corners ask for sqrt(2) v_max
+    step = np.linalg.norm(fly(np.zeros((10_000, 3)), many, CARTESIAN)[:, :2], axis=-1)
+    assert step.max() <= 12.0 + 1e-12  # C3
+    np.testing.assert_allclose(step[:4], 12.0, rtol=1e-12)
+    # clipped to the area like the polar flight (C1, C2)
+    edge = fly(np.array([[495.0, -498.0, 100.0]]), np.array([[1.0, 0.0]]), CARTESIAN)
+    np.testing.assert_allclose(edge[0], [500.0, -500.0, 100.0])
+
+
+def test_unknown_flight_form_is_refused() -> None:
+    with pytest.raises(ValueError, match=r"flight must be one of \['polar', 'cartesian'\], got 'spherical'"):
+        SystemConfig(flight="spherical")
 
 
 def test_satellite_position_is_on_the_orbit() -> None:

@@ -269,6 +269,52 @@ def test_discretize_drives_the_uav():
     np.testing.assert_allclose(info["uav_position"] - start, [-6.0, 12.0, 0.0], atol=1e-9)
 
 
+def test_discretize_on_a_cartesian_env_moves_as_on_a_polar_env():
+    """The grid stays polar; on a cartesian env each bin is the same move in cartesian form."""
+    polar = make(DiscretizeHybridAction, **SMALL)
+    cartesian = make(DiscretizeHybridAction, flight="cartesian", **SMALL)
+    assert (polar.flight_form, cartesian.flight_form) == ("polar", "cartesian")
+    assert cartesian.action_space == polar.action_space
+    ris = np.array([1, 2, 3, 4])
+    for k in range(8):
+        for s in range(3):
+            out = cartesian.action(np.array([k, s, *ris]))
+            assert out["flight"].dtype == np.float32 and cartesian.env.action_space.contains(out)
+            angle = 2 * np.pi * k / 8
+            expected = 0.5 + 0.5 * (s / 2) * np.array([np.cos(angle), np.sin(angle)])
+            np.testing.assert_allclose(out["flight"], expected, atol=1e-7)
+            # exact on the grid; a hover (s = 0) is bin (0, 0) whatever its heading
+            np.testing.assert_array_equal(cartesian.reverse_action(out), [k if s else 0, s, *ris])
+    np.testing.assert_array_equal(
+        cartesian.flight_to_bins([[0.5, 0.5], [1.0, 0.52], [0.99, 0.5]]), [[0, 0], [0, 2], [0, 2]]
+    )
+    # same bins, same UAV path (up to the float32 rounding of the cartesian action)
+    _, info_p = polar.reset(seed=0)
+    _, info_c = cartesian.reset(seed=0)
+    rng = np.random.default_rng(0)
+    for _ in range(28):  # then two more slots of the horizon T = 30
+        action = np.array([rng.integers(8), rng.integers(3), 0, 0, 0, 0])
+        _, r_p, _, _, info_p = polar.step(action)
+        _, r_c, _, _, info_c = cartesian.step(action)
+        np.testing.assert_allclose(info_c["uav_position"], info_p["uav_position"], rtol=0, atol=1e-4)
+        assert r_c == pytest.approx(r_p, rel=1e-5)
+    _, _, _, _, info_c = cartesian.step(np.array([2, 2, 0, 0, 0, 0]))  # north at v_max
+    start = info_c["uav_position"]
+    _, _, _, _, info_c = cartesian.step(np.array([3, 2, 0, 0, 0, 0]))  # north-west at v_max
+    np.testing.assert_allclose(
+        info_c["uav_position"] - start, [-12 / np.sqrt(2), 12 / np.sqrt(2), 0.0], atol=1e-5
+    )
+
+
+def test_check_env_passes_on_the_cartesian_env_and_its_wrappers():
+    gym_check_env(gym.make("SAGIN-Hotspot-v0", flight="cartesian", **SMALL).unwrapped, skip_render_check=True)
+    for wrapper in WRAPPERS:
+        env = make(wrapper, flight="cartesian", **SMALL)
+        with warnings.catch_warnings():
+            warnings.filterwarnings("ignore", message=".*is different from the unwrapped version.*")
+            gym_check_env(env, skip_render_check=True)
+
+
 @pytest.mark.parametrize(
     ("action", "match"),
     [

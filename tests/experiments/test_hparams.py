@@ -66,6 +66,10 @@ def test_new_fields_change_the_hash_only_when_set():
         {"adam_betas": (0.5, 0.999)},
         {"adam_eps": 1e-8},
         {"head_gain": 0.1},
+        {"credit": "factored-slot"},
+        {"phase_logits": "constant"},
+        {"phase_logits": "constant", "phase_lr_scale": 300.0},
+        {"env_kwargs": {**base.env_kwargs, "flight": "cartesian"}},
     ):
         spec = base.replace(**change)
         assert spec.config_hash() not in hashes, change
@@ -97,6 +101,15 @@ def _write(tmp_path, text):
         ("SAGIN-Hotspot-v0:\n  a2c-local:\n    clip_range: 0.2\n", "applies to ppo-local only"),
         ("SAGIN-Hotspot-v0:\n  svrpg:\n    local_learning_rate: 0.01\n", "FedPG methods only"),
         ("SAGIN-Hotspot-v0:\n  fedpg-xx:\n    gamma: 0.9\n", "unknown method 'fedpg-xx'"),
+        ("SAGIN-Hotspot-v0:\n  fedpg-ap:\n    flight: spherical\n", "flight must be one of polar, cartesian"),
+        (
+            "SAGIN-Hotspot-v0:\n  fedpg-ap:\n    phase_lr_scale: 0\n",
+            "phase_lr_scale must be a number in (0, 10000]",
+        ),
+        (
+            "SAGIN-Hotspot-v0:\n  ppo-local:\n    phase_logits: constant\n",
+            "applies to the native methods only",
+        ),
         ("CartPole-v1:\n  fedpg-ap:\n    gamma: 0.9\n", "unknown env key 'CartPole-v1'"),
     ],
 )
@@ -132,3 +145,30 @@ def test_learner_settings_go_to_the_learner():
     assert spec.local_learner_kwargs["gamma"] == 0.95
     assert spec.local_learner_kwargs["clip_range"] == 0.1
     assert spec.gamma == 0.95
+
+
+def test_beyond_the_paper_options_reach_the_run():
+    # flight is the env's, on top of the budget's problem size; the phase vector is the policy's
+    entry = {
+        "flight": "cartesian",
+        "credit": "factored-slot",
+        "phase_logits": "constant",
+        "phase_lr_scale": 300,
+    }
+    fields = hp.spec_settings(entry, "fedpg-ap", "test")
+    spec = RunSpec.from_budget("fedpg-ap", "test", **fields)
+    assert spec.env_kwargs == {**BUDGETS["test"].env_kwargs, "flight": "cartesian"}
+    assert (spec.credit, spec.phase_logits, spec.phase_lr_scale) == ("factored-slot", "constant", 300.0)
+    from sb3_fed.experiments.models import policy_kwargs
+
+    assert (
+        policy_kwargs(spec)["phase_logits"] == "constant" and policy_kwargs(spec)["phase_lr_scale"] == 300.0
+    )
+    learner = RunSpec.from_budget(
+        "ppo-local", "test", **hp.spec_settings({"flight": "cartesian"}, "ppo-local", "test")
+    )
+    assert learner.env_kwargs["flight"] == "cartesian" and "flight" not in learner.local_learner_kwargs
+    with pytest.raises(ValueError, match=r"phase_lr_scale=300\.0 needs phase_logits=.constant."):
+        RunSpec.from_budget("fedpg-ap", "test", phase_lr_scale=300.0)
+    with pytest.raises(ValueError, match="phase_logits"):
+        RunSpec.from_budget("fedpg-ap", "test", phase_logits="per_user")

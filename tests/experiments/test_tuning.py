@@ -272,3 +272,59 @@ def test_resumes_after_the_process_is_killed(tmp_path):
     retried_numbers = {trial.user_attrs["retry_of"] for trial in retried}
     for trial in failed:  # retried exactly when the kill came after its settings were drawn
         assert (trial.number in retried_numbers) == bool(trial.user_attrs.get("sampled"))
+
+
+def test_study_of_the_options_beyond_the_paper_searches_the_phase_step(tmp_path):
+    config = _config(credit="factored-slot", flight="cartesian", phase_logits="constant", n_trials=1)
+    assert config.name == "fedpg-ap-sigmoid-factored-slot-cartesian-constant-test"
+    summary = run_study(config, tmp_path, progress=False)
+    assert summary["trials"] == {"COMPLETE": 1}
+    trial = load_study(config, tmp_path / config.name).trials[0]
+    assert 10.0 <= trial.params["phase_lr_scale"] <= 3000.0
+    spec = trial_spec(config, trial.params, "x", 100)
+    assert spec.env_kwargs["flight"] == "cartesian" and spec.credit == "factored-slot"
+    assert (spec.phase_logits, spec.phase_lr_scale) == ("constant", trial.params["phase_lr_scale"])
+    # the best file carries the options, so `--hparams PATH` trains the same policy
+    fields = hp.settings_for(hp.load(summary["hparams_file"]), "test")["fedpg-ap"]
+    assert fields["env_kwargs"]["flight"] == "cartesian" and fields["phase_logits"] == "constant"
+
+
+def test_a_study_begun_before_the_options_resumes_at_their_defaults(tmp_path):
+    config = _config(n_trials=1)
+    study_dir = tmp_path / config.name
+    study_dir.mkdir()
+    old = {k: v for k, v in config.to_dict().items() if k not in ("flight", "phase_logits")}
+    (study_dir / "study.json").write_text(json.dumps({"config": old}))
+    from sb3_fed.experiments.tuning import _check_study_file
+
+    _check_study_file(study_dir, config)  # no error: the old study ran polar and state
+    with pytest.raises(ValueError, match="flight differ"):
+        _check_study_file(study_dir, _config(n_trials=1, flight="cartesian"))
+
+
+def test_options_of_the_native_network_are_refused_for_local_learners():
+    with pytest.raises(ValueError, match="phase_logits apply to the native methods only"):
+        _config(method="ppo-local", head=None, credit=None, phase_logits="constant")
+    assert _config(method="ppo-local", head=None, credit=None, flight="cartesian").flight == "cartesian"
+
+
+def test_a_given_baseline_file_is_tried_first_and_must_match_the_study(tmp_path):
+    config = _config(credit="factored-slot", phase_logits="constant")
+    entry = {"head": "sigmoid", "credit": "factored-slot", "phase_logits": "constant", "phase_lr_scale": 40.0}
+    entry.update(learning_rate=0.004, gamma=0.99, iw_clip=None, adam_eps=1e-5, head_gain=0.05)
+    path = tmp_path / "start.yml"
+    path.write_text(hp.dump({hp.env_key("test"): {"fedpg-ap": entry}}))
+    name, params = baseline_params(config, path)
+    assert name == str(path)
+    assert (params["learning_rate"], params["phase_lr_scale"], params["iw_clip_off"]) == (0.004, 40.0, True)
+    spec = trial_spec(config, params, "x", 100)
+    assert (spec.learning_rate, spec.phase_lr_scale, spec.iw_clip) == (0.004, 40.0, None)
+    # another study (here: state-dependent phases) finds no entry of its own in that file
+    with pytest.raises(
+        ValueError, match=r"has no fedpg-ap entry at SAGIN-Hotspot-v0@test .*phase_logits=state"
+    ):
+        baseline_params(_config(credit="factored-slot"), path)
+    entry["phase_lr_scale"] = 5000.0  # outside the searched 10-3000
+    path.write_text(hp.dump({hp.env_key("test"): {"fedpg-ap": entry}}))
+    with pytest.raises(ValueError, match="outside the search space"):
+        baseline_params(config, path)

@@ -17,6 +17,7 @@ from sagin_envs.wrappers import DiscretizeHybridAction
 from sb3_fed.credit import (
     FactoredCredit,
     JointCredit,
+    dynamic_weights,
     make_credit,
     slot_baselined_rewards,
 )
@@ -263,7 +264,8 @@ def test_factored_on_cartpole_is_a_clear_error():
 
 def test_make_credit_bad_input():
     with pytest.raises(
-        ValueError, match=r"credit must be one of \('joint', 'factored'\), got 'per_component'"
+        ValueError,
+        match=r"credit must be one of \('joint', 'factored', 'factored-slot'\), got 'per_component'",
     ):
         make_credit("per_component")
     with pytest.raises(ValueError, match="needs the env"):
@@ -362,3 +364,56 @@ def test_component_log_probs_of_a_plain_action():
     components = policy.component_log_probs(obs, actions)
     assert components.shape == (1, 5)
     th.testing.assert_close(components[0], log_prob)
+
+
+# --- the per-slot baseline of the dynamic components ('factored-slot') ------------------------
+def test_dynamic_slot_baseline_equation():
+    rewards = th.tensor([[1.0, 2.0, 4.0], [3.0, 0.0, 2.0]])
+    mask = th.ones(2, 3, dtype=th.bool)
+    # reward-to-go at gamma = 0.5: [[1 + 1 + 1, 2 + 2, 4], [3 + 0 + 0.5, 0 + 1, 2]] = [[3, 4, 4], [3.5, 1, 2]]
+    # per slot: t = 0 mean 3.25 std 0.25, t = 1 mean 2.5 std 1.5, t = 2 mean 3 std 1
+    expected = th.tensor([[-1.0, 1.0, 1.0], [1.0, -1.0, -1.0]])
+    th.testing.assert_close(dynamic_weights(rewards, mask, 0.5, "slot"), expected)
+    th.testing.assert_close(
+        dynamic_weights(rewards, mask, 0.5, "trajectory"), gpomdp_weights(rewards, mask, 0.5)
+    )
+    # unnormalised, both are the raw reward-to-go
+    th.testing.assert_close(
+        dynamic_weights(rewards, mask, 0.5, "slot", normalize=False),
+        th.tensor([[3.0, 4.0, 4.0], [3.5, 1.0, 2.0]]),
+    )
+    # discount weighting multiplies by gamma^t after the baseline
+    th.testing.assert_close(
+        dynamic_weights(rewards, mask, 0.5, "slot", discount_weighting=True),
+        expected * th.tensor([1.0, 0.5, 0.25]),
+    )
+    with pytest.raises(ValueError, match=r"baseline must be one of \('trajectory', 'slot'\), got 'batch'"):
+        dynamic_weights(rewards, mask, 0.5, "batch")
+
+
+def test_factored_slot_credit_weights_both_components_per_slot():
+    gen = th.Generator().manual_seed(2)
+    rewards = th.rand(6, 5, generator=gen)
+    mask = th.ones(6, 5, dtype=th.bool)
+    mask[2, 3:] = False
+    credit = FactoredCredit(DECLARED, dynamic_baseline="slot")
+    assert credit.rule == "factored-slot" and "dynamic_baseline='slot'" in repr(credit)
+    weights = credit.weights(rewards, mask, 0.9)
+    th.testing.assert_close(weights[0], dynamic_weights(rewards, mask, 0.9, "slot"))
+    th.testing.assert_close(weights[1], slot_baselined_rewards(rewards, mask))
+    # the paper's A[t] for the flight under 'factored'; the phases' weights are the same
+    plain = FactoredCredit(DECLARED).weights(rewards, mask, 0.9)
+    th.testing.assert_close(plain[1], weights[1])
+    assert not th.allclose(plain[0], weights[0])
+    # every slot's flight weights are centred over the traces valid there
+    th.testing.assert_close(th.where(mask, weights[0], 0.0).sum(0), th.zeros(5), atol=1e-5, rtol=0)
+    with pytest.raises(ValueError, match=r"dynamic_baseline must be one of \('trajectory', 'slot'\)"):
+        FactoredCredit(DECLARED, dynamic_baseline="episode")
+
+
+def test_make_credit_factored_slot_on_sagin():
+    credit = make_credit("factored-slot", gym.make("SAGIN-Hotspot-v0", **SMALL))
+    assert isinstance(credit, FactoredCredit) and credit.dynamic_baseline == "slot"
+    assert credit.components == ("flight", "ris")
+    with pytest.raises(ValueError, match=r"credit='factored-slot'.*CartPole-v1 declares none"):
+        make_credit("factored-slot", "CartPole-v1")

@@ -45,13 +45,22 @@ class _Gradients(FedCallback):
         self.seen.append(data.gradients.clone())
 
 
-def test_factored_and_joint_credit_differ_on_the_same_traces_traces():
+def test_the_credit_rules_differ_on_the_same_traces():
     runs = {}
-    for credit in ("joint", "factored"):
+    for credit in ("joint", "factored", "factored-slot"):
         record = _Gradients()
         _model(credit=credit).learn(total_traces=8, callback=record)
         runs[credit] = record.seen[0]
     assert not th.allclose(runs["joint"], runs["factored"])
+    assert not th.allclose(runs["factored"], runs["factored-slot"])
+
+
+def test_factored_slot_credit_reaches_the_nodes_and_the_master():
+    model = _model(credit="factored-slot")
+    assert model.gpomdp.credit.rule == "factored-slot" and model.gpomdp.credit.dynamic_baseline == "slot"
+    model.learn(total_traces=40)
+    assert all(th.isfinite(p).all() for p in model.policy.parameters())
+    assert model.gpomdp.to_config()["credit"] == "factored-slot"  # what a Flower client rebuilds it from
 
 
 def test_factored_credit_is_refused_on_an_env_that_declares_nothing():
@@ -60,7 +69,7 @@ def test_factored_credit_is_refused_on_an_env_that_declares_nothing():
 
 
 def test_unknown_credit_names_the_parameter():
-    with pytest.raises(ValueError, match=r"credit must be one of \('joint', 'factored'\)"):
+    with pytest.raises(ValueError, match=r"credit must be one of \('joint', 'factored', 'factored-slot'\)"):
         _model(credit="per_component")
 
 

@@ -38,7 +38,12 @@ patching the package in this process only:
 - ``cartesian-slot-constant 0``: the same, with the phase outputs the head's phase bias alone (a
   learned vector that does not depend on the state, as SB3's ``log_std``);
 - ``cartesian-slot-constant-fast S``: the same, the phase vector a parameter of its own whose
-  step size is S times the others'.
+  step size is S times the others';
+- ``options S``: no patch: the package's own options for the same three changes,
+  ``env_kwargs={"flight": "cartesian"}``, ``credit="factored-slot"``, ``phase_logits="constant"``
+  and ``phase_lr_scale=S`` (the check that the package reproduces ``cartesian-slot-constant-fast``;
+  not bit for bit: the flight head is initialised as a 4-row matrix and the gradient is the
+  stacked path's).
 
 Usage (from the repository root; a run takes about 10 minutes on one core)::
 
@@ -202,11 +207,24 @@ RUN_NAMES = {
     "cartesian-slot-detach": "cartslotdetach_t12",
     "cartesian-slot-constant": "cartslotconstant_t12",
     "cartesian-slot-constant-fast": "cartslotconstant{value:g}x_t12",
+    "options": "options{value:g}x_t12",
+}
+
+#: the variants that patch nothing: the run's fields say it all
+_FIELDS = {
+    "options": lambda value: {
+        "env_kwargs": {"flight": "cartesian"},
+        "credit": "factored-slot",
+        "phase_logits": "constant",
+        "phase_lr_scale": value,
+    },
 }
 
 
 def patch(variant: str, value: float) -> None:
     """Apply one pilot's change to the package (this process only)."""
+    if variant in _FIELDS:
+        return
     if variant in _COMBINED:
         for part in _COMBINED[variant]:
             patch(part, value)
@@ -336,6 +354,8 @@ def train(variant: str, value: float, seed: int) -> None:
         params.update(learning_rate=value, lr_mode="tied")
         params.pop("local_learning_rate", None)
     spec = trial_spec(config, params, RUN_NAMES[variant].format(value=value), seed)
+    if variant in _FIELDS:
+        spec = spec.replace(**_FIELDS[variant](value))
     run_dir = HERE / spec.run_id
     run_one(spec, run_dir)
     print(f"{variant} {value:g} seed {seed}: final {_final_rate(spec, run_dir, config):.1f} kbps")

@@ -1,0 +1,134 @@
+"""FedPolicy(phase_logits="constant", phase_lr_scale=...): one learned phase vector with its own step size."""
+
+from __future__ import annotations
+
+import io
+
+import numpy as np
+import pytest
+import torch as th
+from gymnasium import spaces
+
+import sagin_envs
+from sb3_fed import FedPG
+from sb3_fed.common.step_sizes import LR_SCALE, update_learning_rate
+from sb3_fed.fedpg.policies import FedPolicy
+
+OBS = spaces.Box(-1.0, 1.0, shape=(5,), dtype=np.float32)
+M, C = 4, 3
+HYBRID = spaces.Dict(
+    {"flight": spaces.Box(0.0, 1.0, shape=(2,), dtype=np.float32), "ris": spaces.MultiDiscrete([C] * M)}
+)
+SMALL = dict(n_users=2, n_elements=M, phase_levels=C, horizon=3)
+
+
+def _policy(**kwargs) -> FedPolicy:
+    th.manual_seed(0)
+    kwargs.setdefault("net_arch", [16, 8])
+    return FedPolicy(OBS, HYBRID, lambda _: 1e-3, phase_logits="constant", **kwargs)
+
+
+def test_the_phases_are_one_vector_that_does_not_read_the_state():
+    policy = _policy()
+    assert tuple(policy.phase_logits.shape) == (M * C,)
+    assert policy.action_net.out_features == 4  # the two Betas' parameters only
+    obs = th.rand(7, 5, generator=th.Generator().manual_seed(1))
+    with th.no_grad():
+        probs = policy.get_distribution(obs).ris_dist.log_probs.exp()  # (7, M, C)
+        policy.phase_logits.copy_(th.arange(M * C, dtype=th.float32))
+        learned = policy.get_distribution(obs).ris_dist.log_probs.exp()
+    # starts uniform, and every state gets the same phase distribution
+    th.testing.assert_close(probs, th.full((7, M, C), 1.0 / C))
+    th.testing.assert_close(learned, learned[:1].expand(7, -1, -1))
+    assert not th.allclose(learned, probs)
+
+
+def test_the_vector_is_in_the_heads_layer_and_gets_gradients():
+    policy = _policy()
+    groups = policy.layer_groups()
+    assert "phase_logits" in groups[-1] and sum(len(g) for g in groups) == len(list(policy.parameters()))
+    obs = th.rand(6, 5, generator=th.Generator().manual_seed(2))
+    actions, _ = policy(obs)
+    policy.log_prob(obs, actions).sum().backward()
+    assert float(policy.phase_logits.grad.abs().max()) > 0
+    # the hidden layers learn from the flight alone: the phases' log-likelihood does not reach them
+    policy.zero_grad()
+    policy.component_log_probs(obs, actions)[1].sum().backward()
+    assert all(p.grad is None or float(p.grad.abs().max()) == 0 for p in policy.policy_net.parameters())
+
+
+def test_own_step_size_is_a_multiple_that_survives_the_schedule():
+    policy = _policy(phase_lr_scale=50.0)
+    rates = [(group["lr"], group[LR_SCALE]) for group in policy.optimizer.param_groups]
+    assert rates == [(1e-3, 1.0), (pytest.approx(5e-2), 50.0)]
+    update_learning_rate(policy.optimizer, 2e-3)
+    assert [group["lr"] for group in policy.optimizer.param_groups] == [2e-3, pytest.approx(0.1)]
+    # Adam's first step is lr g / (|g| + eps): 50 times larger for the phases than at scale 1
+    before = {name: p.detach().clone() for name, p in policy.named_parameters()}
+    for p in policy.parameters():
+        p.grad = th.ones_like(p)
+    policy.optimizer.step()
+    moved = {name: float((p.detach() - before[name]).abs().max()) for name, p in policy.named_parameters()}
+    assert moved["phase_logits"] == pytest.approx(0.1, rel=1e-4)
+    assert moved["action_net.bias"] == pytest.approx(2e-3, rel=1e-4)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        (
+            dict(phase_logits="per_element"),
+            r"phase_logits must be one of \('state', 'constant'\), got 'per_element'",
+        ),
+        (
+            dict(phase_logits="constant", phase_lr_scale=0.0),
+            "phase_lr_scale must be a finite number > 0, got 0.0",
+        ),
+        (
+            dict(phase_logits="constant", phase_lr_scale=float("inf")),
+            "phase_lr_scale must be a finite number > 0",
+        ),
+        (dict(phase_lr_scale=10.0), "phase_lr_scale=10.0 needs phase_logits='constant'"),
+    ],
+)
+def test_bad_input_names_the_parameter(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        FedPolicy(OBS, HYBRID, lambda _: 1e-3, **kwargs)
+
+
+def test_constant_phases_need_the_hybrid_action():
+    with pytest.raises(ValueError, match="phase_logits='constant' applies to the hybrid Dict action"):
+        FedPolicy(OBS, spaces.Discrete(2), lambda _: 1e-3, phase_logits="constant")
+
+
+def _model(**kwargs) -> FedPG:
+    policy_kwargs = dict(net_arch=[16, 8], phase_logits="constant", phase_lr_scale=30.0)
+    return FedPG(
+        "HybridMlpPolicy",
+        sagin_envs.make_federation(2, seed=0, **SMALL),
+        local_batch=4,
+        master_batch=3,
+        learning_rate=1e-3,
+        policy_kwargs=policy_kwargs,
+        seed=0,
+        **kwargs,
+    )
+
+
+def test_fedpg_trains_the_vector_at_its_step_and_save_load_continues_exactly():
+    model = _model(credit="factored")
+    start = model.policy.phase_logits.detach().clone()
+    model.learn(total_traces=24)
+    groups = model.policy.optimizer.param_groups
+    assert [group["lr"] for group in groups] == [1e-3, pytest.approx(3e-2)]
+    # a few Adam steps of about 3e-2 each: far beyond what the shared 1e-3 could move
+    assert float((model.policy.phase_logits.detach() - start).abs().max()) > 2e-2
+    buffer = io.BytesIO()
+    model.save(buffer)
+    buffer.seek(0)
+    loaded = FedPG.load(buffer, env=sagin_envs.make_federation(2, seed=0, **SMALL))
+    assert loaded.policy.phase_logits_source == "constant" and loaded.policy.phase_lr_scale == 30.0
+    model.learn(total_traces=16, reset_num_timesteps=False)
+    loaded.learn(total_traces=16, reset_num_timesteps=False)
+    for x, y in zip(model.policy.parameters(), loaded.policy.parameters()):
+        np.testing.assert_array_equal(x.detach().numpy(), y.detach().numpy())
