@@ -199,7 +199,8 @@ def _hparams_settings(
 ) -> tuple[dict[str, dict[str, Any]], str]:
     """Method -> RunSpec fields of ``--hparams`` at ``budget``, and a line saying what was used.
 
-    Default: the shipped tuned file for the requested credit (``tuned``, ``tuned-factored``);
+    Default: the shipped tuned file for the requested credit (``tuned``, ``tuned-factored``,
+    ``tuned-beyond-paper``);
     a budget or method it has no entry for keeps the budget's settings.
     """
     from sb3_fed.experiments import hparams as hp  # deferred with yaml (start-up time)
@@ -594,8 +595,9 @@ def build_parser() -> argparse.ArgumentParser:
     commands = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     budgets_help = "; ".join(f"{name}: {b.description}" for name, b in BUDGETS.items())
     hparams_help = (
-        "hyperparameter file: a shipped one (tuned, tuned-factored, untuned) or a YAML path "
-        "(env key -> method -> settings, docs/tuning.md). Default: tuned (tuned-factored with --credit "
+        "hyperparameter file: a shipped one (tuned, tuned-factored, tuned-beyond-paper, untuned) or a YAML "
+        "path (env key -> method -> settings, docs/tuning.md). Default: tuned (tuned-beyond-paper with --credit "
+        "factored-slot, tuned-factored with --credit "
         "factored) where it has an entry for the budget and method, else the budget's settings; untuned: "
         "the stored grid's settings (linear head, the budget's learning rate)"
     )

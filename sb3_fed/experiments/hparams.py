@@ -19,6 +19,9 @@ Shipped files (``sb3_fed/hparams/``, named without ``.yml`` by ``--hparams NAME`
 
 - ``tuned``: the defaults of ``sagin-fed train`` and ``sagin-fed run`` (the paper's sigmoid head);
 - ``tuned-factored``: the same with factored credit (``--credit factored`` picks it);
+- ``tuned-beyond-paper``: FedPG-AP with the three options beyond the paper (the Cartesian flight,
+  ``credit: factored-slot``, the constant phase vector), from their study on the tuning seeds
+  (``--credit factored-slot`` picks it);
 - ``untuned``: the settings the stored grid ran with (linear head, the budget's learning rate).
 
 Keys of the native methods (``fedpg-ap``, ``fedpg-np``, ``fedpg-fp``, ``svrpg``) and of the
@@ -43,8 +46,9 @@ from sb3_fed.experiments.grid import CREDITS, METHODS, PHASE_LOGITS, Budget, Run
 #: the Gymnasium id of the SAGIN hotspot env: the env key of the ``paper`` budget
 ENV_ID = "SAGIN-Hotspot-v0"
 #: the shipped files, by name (``sb3_fed/hparams/NAME.yml``)
-SHIPPED = ("tuned", "tuned-factored", "untuned")
-#: the default of ``--hparams``: the tuned file (with ``--credit factored``: ``tuned-factored``)
+SHIPPED = ("tuned", "tuned-factored", "tuned-beyond-paper", "untuned")
+#: the default of ``--hparams``: the tuned file (with ``--credit factored``: ``tuned-factored``; with
+#: ``--credit factored-slot``: ``tuned-beyond-paper``)
 DEFAULT = "tuned"
 #: heads by their file name: the linear head is FedPolicy's ``output_activation=None``
 HEADS = {"linear": None, "sigmoid": "sigmoid"}
@@ -242,11 +246,12 @@ def load(name: str | os.PathLike) -> dict[str, dict[str, dict[str, Any]]]:
 
 
 def default_name(credit: str | None = None) -> str:
-    """The shipped file ``--hparams`` defaults to: ``tuned``, ``tuned-factored`` with factored credit.
+    """The shipped file ``--hparams`` defaults to: ``tuned``; ``tuned-factored`` with factored credit,
+    ``tuned-beyond-paper`` with ``factored-slot``.
 
     :param credit: the requested credit, or None
     """
-    return "tuned-factored" if credit == "factored" else DEFAULT
+    return {"factored": "tuned-factored", "factored-slot": "tuned-beyond-paper"}.get(str(credit), DEFAULT)
 
 
 def spec_settings(entry: Mapping[str, Any], method: str, budget: str | Budget = "paper") -> dict[str, Any]:

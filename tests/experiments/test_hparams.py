@@ -122,7 +122,7 @@ def test_bad_files_name_file_key_and_range(tmp_path, text, message):
 
 
 def test_missing_file_lists_the_shipped_ones():
-    with pytest.raises(FileNotFoundError, match="tuned, tuned-factored, untuned"):
+    with pytest.raises(FileNotFoundError, match="tuned, tuned-factored, tuned-beyond-paper, untuned"):
         hp.load("no-such-file")
 
 
@@ -172,3 +172,15 @@ def test_beyond_the_paper_options_reach_the_run():
         RunSpec.from_budget("fedpg-ap", "test", phase_lr_scale=300.0)
     with pytest.raises(ValueError, match="phase_logits"):
         RunSpec.from_budget("fedpg-ap", "test", phase_logits="per_user")
+
+
+def test_tuned_beyond_paper_carries_the_three_options():
+    assert hp.default_name("factored-slot") == "tuned-beyond-paper"
+    settings = hp.settings_for(hp.load("tuned-beyond-paper"), "paper")
+    assert set(settings) == {"fedpg-ap"}  # the only method tuned with the options so far
+    spec = RunSpec.from_budget("fedpg-ap", "paper", **settings["fedpg-ap"])
+    assert spec.env_kwargs == {"flight": "cartesian"}
+    assert (spec.credit, spec.phase_logits, spec.output_activation) == ("factored-slot", "constant", "sigmoid")
+    assert 10.0 <= spec.phase_lr_scale <= 3000.0  # the study's range
+    text = (ROOT / "sb3_fed" / "hparams" / "tuned-beyond-paper.yml").read_text()
+    assert "tuning seeds 100/101/102" in text  # every value says where it came from
