@@ -180,7 +180,11 @@ def test_tuned_beyond_paper_carries_the_three_options():
     assert set(settings) == {"fedpg-ap"}  # the only method tuned with the options so far
     spec = RunSpec.from_budget("fedpg-ap", "paper", **settings["fedpg-ap"])
     assert spec.env_kwargs == {"flight": "cartesian"}
-    assert (spec.credit, spec.phase_logits, spec.output_activation) == ("factored-slot", "constant", "sigmoid")
+    assert (spec.credit, spec.phase_logits, spec.output_activation) == (
+        "factored-slot",
+        "constant",
+        "sigmoid",
+    )
     assert 10.0 <= spec.phase_lr_scale <= 3000.0  # the study's range
     text = (ROOT / "sb3_fed" / "hparams" / "tuned-beyond-paper.yml").read_text()
     assert "tuning seeds 100/101/102" in text  # every value says where it came from
