@@ -179,6 +179,14 @@ def bins_to_flight(bins: Any, n_headings: int, n_speeds: int) -> np.ndarray:
     return (bins / np.array([n_headings, n_speeds - 1], dtype=np.float64)).astype(np.float32)
 
 
+def _check_flight(flight: Any) -> np.ndarray:
+    """Flight actions (..., 2) in [0, 1] as float64 (float rounding at the edges clipped)."""
+    flight = _as_float_array("flight", flight)
+    if flight.ndim == 0 or flight.shape[-1] != 2:
+        raise ValueError(f"flight must have shape (..., 2), got {flight.shape}")
+    return _check_unit_interval("flight", flight)
+
+
 def flight_to_bins(flight: Any, n_headings: int, n_speeds: int) -> np.ndarray:
     """The nearest flight bins of a flight action (inverse of :func:`bins_to_flight` on the grid).
 
@@ -193,10 +201,7 @@ def flight_to_bins(flight: Any, n_headings: int, n_speeds: int) -> np.ndarray:
     """
     n_headings = _check_int("n_headings", n_headings, 1)
     n_speeds = _check_int("n_speeds", n_speeds, 2)
-    flight = _as_float_array("flight", flight)
-    if flight.ndim == 0 or flight.shape[-1] != 2:
-        raise ValueError(f"flight must have shape (..., 2), got {flight.shape}")
-    flight = _check_unit_interval("flight", flight)
+    flight = _check_flight(flight)
     scale = np.array([n_headings, n_speeds - 1], dtype=np.float64)
     bins = np.floor(flight * scale + 0.5).astype(np.int64)
     bins[..., 0] %= n_headings
@@ -420,10 +425,7 @@ class DiscretizeHybridAction(gym.ActionWrapper, gym.utils.RecordConstructorArgs)
         :func:`sagin_envs.geometry.flight_displacement`, then its nearest bins.
         """
         if self.flight_form != "polar":
-            values = _as_float_array("flight", flight)
-            if values.ndim == 0 or values.shape[-1] != 2:
-                raise ValueError(f"flight must have shape (..., 2), got {values.shape}")
-            values = _check_unit_interval("flight", values)
+            values = _check_flight(flight)
             moves = flight_displacement(values.reshape(-1, 2), self._config)
             flight = flight_action(moves, self._polar).reshape(values.shape)
         return flight_to_bins(flight, self.n_headings, self.n_speeds)

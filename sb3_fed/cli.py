@@ -41,6 +41,7 @@ from statistics import fmean
 from typing import Any
 
 from sagin_envs.argtypes import at_least_two, non_negative_int, positive_int
+from sagin_envs.config import FLIGHT_MODELS
 from sb3_fed.common.constants import THRESHOLD_MODES
 from sb3_fed.experiments.backends import BACKENDS
 from sb3_fed.experiments.grid import (
@@ -49,6 +50,7 @@ from sb3_fed.experiments.grid import (
     EXPERIMENTS,
     FIGURE_INDEX,
     METHODS,
+    PHASE_LOGITS,
     RunSpec,
     get_budget,
     get_experiment,
@@ -761,7 +763,7 @@ def build_parser() -> argparse.ArgumentParser:
     tune.add_argument("--credit", choices=CREDITS, default="joint", help=credit_help)
     tune.add_argument(
         "--flight",
-        choices=("polar", "cartesian"),
+        choices=FLIGHT_MODELS,
         default="polar",
         help="the env's flight action: polar (the paper's yaw and distance, default) or cartesian (a step "
         "v_max (2 f - 1), beyond the paper; docs/envs.md)",
@@ -774,7 +776,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     tune.add_argument(
         "--phase-logits",
-        choices=("state", "constant"),
+        choices=PHASE_LOGITS,
         default="state",
         help="the RIS phase logits (native methods): state (head outputs, the paper's network, default) or "
         "constant (one learned vector with its own step size, searched; docs/modules/fedpg.md)",

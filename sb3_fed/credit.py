@@ -160,13 +160,12 @@ def dynamic_weights(
     """
     if baseline not in DYNAMIC_BASELINES:
         raise ValueError(f"baseline must be one of {DYNAMIC_BASELINES}, got {baseline!r}")
-    if baseline == "trajectory" or not normalize:
+    if baseline == "trajectory":
         return gpomdp_weights(rewards, mask, gamma, normalize, eps, discount_weighting)
-    weights = slot_baselined_rewards(reward_to_go(rewards, mask, gamma), mask, eps)
-    if discount_weighting:
-        steps = th.arange(rewards.shape[-1], dtype=rewards.dtype, device=rewards.device)
-        weights = weights * gamma**steps
-    return (weights * mask).detach()
+    # the reward-to-go takes the immediate components' per-slot baseline (and raw form)
+    return immediate_weights(
+        reward_to_go(rewards, mask, gamma), mask, gamma, normalize, eps, discount_weighting
+    )
 
 
 def _components_first(log_probs: th.Tensor) -> th.Tensor:

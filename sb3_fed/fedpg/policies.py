@@ -251,6 +251,7 @@ class FedPolicy(BasePolicy):
         self.latent_dim_pi = in_dim
 
         self.log_std: nn.Parameter | None = None
+        self.phase_logits: nn.Parameter | None = None
         if isinstance(self.action_dist, DiagGaussianDistribution):
             self.action_net, self.log_std = self.action_dist.proba_distribution_net(latent_dim=in_dim)
         elif isinstance(self.action_dist, HybridDistribution) and self.phase_logits_source == "constant":
@@ -281,7 +282,7 @@ class FedPolicy(BasePolicy):
 
         rate = lr_schedule(1)
         groups: Any = self.parameters()
-        if hasattr(self, "phase_logits"):
+        if self.phase_logits is not None:
             others = [p for name, p in self.named_parameters() if name != "phase_logits"]
             groups = [
                 {"params": others, "lr": rate, LR_SCALE: 1.0},
@@ -321,7 +322,7 @@ class FedPolicy(BasePolicy):
         :return: The action distribution, parametrised.
         """
         params = self.action_net(latent_pi)
-        if hasattr(self, "phase_logits"):
+        if self.phase_logits is not None:
             params = th.cat([params, self.phase_logits.expand(*params.shape[:-1], -1)], dim=-1)
         if isinstance(self.action_dist, DiagGaussianDistribution):
             return self.action_dist.proba_distribution(params, self.log_std)

@@ -188,3 +188,13 @@ def test_tuned_beyond_paper_carries_the_three_options():
     assert 10.0 <= spec.phase_lr_scale <= 3000.0  # the study's range
     text = (ROOT / "sb3_fed" / "hparams" / "tuned-beyond-paper.yml").read_text()
     assert "tuning seeds 100/101/102" in text  # every value says where it came from
+
+
+def test_the_light_copies_of_the_choices_match_the_package():
+    # grid.py spells these out so that describing runs imports no torch; they must not drift
+    from sb3_fed.credit import CREDIT_RULES
+    from sb3_fed.experiments.grid import CREDITS, PHASE_LOGITS
+    from sb3_fed.fedpg.policies import PHASE_LOGITS as POLICY_PHASE_LOGITS
+
+    assert CREDITS == CREDIT_RULES
+    assert PHASE_LOGITS == POLICY_PHASE_LOGITS
