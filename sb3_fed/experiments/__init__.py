@@ -4,7 +4,8 @@
   budgets ``paper`` / ``quick`` / ``test`` (:data:`BUDGETS`) and :class:`RunSpec`.
 - :mod:`sb3_fed.experiments.results`: the results folder ``DIR/EXPERIMENT/RUN_ID/`` (config,
   per-epoch metrics, checkpoint, model, DONE), the manifest, :func:`load_runs`.
-- :mod:`sb3_fed.experiments.models`: a run's federation and model; loading a stored model.
+- :mod:`sb3_fed.experiments.models`: a run's federation and model; loading a stored model;
+  :func:`make_model`, a model with a shipped hyperparameter file's settings.
 - :mod:`sb3_fed.experiments.training`: one run (:func:`run_one`), skipped once finished, resumed
   exactly from its checkpoint.
 - :mod:`sb3_fed.experiments.runner`: an experiment's runs on a backend (``local`` processes or
@@ -42,6 +43,7 @@ _EXPORTS = {
     "RunFailedError": "results",
     "RunResult": "results",
     "load_runs": "results",
+    "make_model": "models",
     "read_metrics": "results",
     "run_one": "training",
     "run_all": "runner",

@@ -4,7 +4,8 @@
 (``sagin_envs.make_federation``; for a stock-SB3 local learner its hybrid action is flattened to a
 Box); :func:`build_model` the method's algorithm on it (FedPG-AP / -NP / -FP,
 :class:`~sb3_fed.IndependentSVRPG`, or FedPG with PPO / A2C nodes); :func:`load_model` a run
-folder's ``model.zip`` or ``checkpoint.zip`` with the right class.
+folder's ``model.zip`` or ``checkpoint.zip`` with the right class; :func:`make_model` a model with
+a shipped hyperparameter file's settings, as ``sagin-fed train`` builds it.
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ from sagin_envs.federation import make_federation
 from sagin_envs.files import atomic_path
 from sb3_fed import FederatedPolicyGradient, FedPG, IndependentSVRPG
 from sb3_fed.common.federation import Federation
+from sb3_fed.experiments import hparams as hp
 from sb3_fed.experiments.grid import CARTPOLE, EXPERIMENTS, METHODS, RunSpec
 from sb3_fed.experiments.results import MODEL_FILE, read_run_config
 from sb3_fed.local_learners import flatten_hybrid_federation
@@ -105,6 +107,43 @@ def build_model(
         **common,
     )
     return model
+
+
+def make_model(
+    method: str = "fedpg-ap",
+    hparams: str | os.PathLike | None = "tuned",
+    budget: str = "paper",
+    seed: int = 0,
+    federation_seed: int = 0,
+    verbose: int = 0,
+) -> FederatedPolicyGradient:
+    """A new model with a hyperparameter file's settings, on its federation (what ``sagin-fed train
+    --method METHOD --hparams HPARAMS`` trains): the file's entry for ``method`` on top of the
+    budget's settings, env options included (e.g. ``flight="cartesian"`` of ``tuned-beyond-paper``).
+
+    :param method: one of :data:`~sb3_fed.experiments.grid.METHODS`
+    :param hparams: a shipped file's name (:data:`~sb3_fed.experiments.hparams.SHIPPED`) or a YAML path;
+        None: the budget's settings. A file without an entry for ``method`` at ``budget`` is an error
+    :param budget: the base settings (``paper``, ``quick`` or ``test``); a file's entries are for a budget's env
+    :param seed: the training seed
+    :param federation_seed: the seed of the hotspot profiles
+    :param verbose: the model's verbosity
+    :return: the model; ``model.learn(spec.total_traces)`` with the budget's traces, e.g.
+        ``model.learn(30_000)`` at the paper budget
+    """
+    if method not in METHODS:
+        raise ValueError(f"method must be one of {list(METHODS)}, got {method!r}")
+    settings: dict[str, Any] = {}
+    if hparams is not None:
+        entries = hp.settings_for(hp.load(hparams), budget)
+        if method not in entries:
+            raise ValueError(
+                f"hparams {str(hparams)!r} has no entry for method {method!r} at budget {budget!r} (env key "
+                f"{hp.env_key(budget)!r}; it has {sorted(entries) or 'none'}): pass hparams=None for the budget's settings"
+            )
+        settings = entries[method]
+    spec = RunSpec.from_budget(method, budget, **settings, seed=seed, federation_seed=federation_seed)
+    return build_model(spec, verbose=verbose)
 
 
 def policy_kwargs(spec: RunSpec) -> dict[str, Any]:

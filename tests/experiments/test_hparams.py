@@ -177,7 +177,12 @@ def test_beyond_the_paper_options_reach_the_run():
 def test_tuned_beyond_paper_carries_the_three_options():
     assert hp.default_name("factored-slot") == "tuned-beyond-paper"
     settings = hp.settings_for(hp.load("tuned-beyond-paper"), "paper")
-    assert set(settings) == {"fedpg-ap"}  # the only method tuned with the options so far
+    # only FedPG-AP was tuned with the options; the other native methods take its values until theirs end
+    assert set(settings) == {"fedpg-ap", "fedpg-np", "fedpg-fp", "svrpg"}
+    for method in ("fedpg-np", "fedpg-fp"):
+        assert settings[method] == settings["fedpg-ap"]
+    ap_but_nodes = {k: v for k, v in settings["fedpg-ap"].items() if k != "local_learning_rate"}
+    assert settings["svrpg"] == ap_but_nodes  # SVRPG has no nodes' step
     spec = RunSpec.from_budget("fedpg-ap", "paper", **settings["fedpg-ap"])
     assert spec.env_kwargs == {"flight": "cartesian"}
     assert (spec.credit, spec.phase_logits, spec.output_activation) == (
