@@ -83,7 +83,7 @@ from sb3_fed.experiments.results import (
     write_metrics,
 )
 from sb3_fed.experiments.training import FAULT_ENV, InjectedFault, RunRecorder, run_one
-from sb3_fed.experiments.validation import run_system_model, run_validation
+from sb3_fed.experiments.validation import run_seed_validation, run_system_model, run_validation
 
 # --- the local backend -----------------------------------------------------------------------
 
@@ -307,6 +307,7 @@ def run_experiment(
         )
         check_manifest(exp_dir, experiment.manifest(budget, threshold_mode))
         run_validation(out, budget, threshold_mode, progress=progress)
+        run_seed_validation(out, budget, threshold_mode, progress=progress)
         return results
     check_manifest(exp_dir, experiment.manifest(budget, threshold_mode))
     specs = experiment.runs(budget, seeds, threshold_mode, settings)

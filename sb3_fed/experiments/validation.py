@@ -27,6 +27,21 @@ Stored in ``DIR/validation/`` (``validation-relative`` for relative thresholds):
 A finished validation whose inputs are unchanged is skipped; new inputs (e.g. more seeds)
 recompute it.
 
+Every seed (:func:`run_seed_validation`), so that claims are decided over seeds, not on the median
+run: each finished run of every method validated as above (same environments, seed and runs), then
+95 % bootstrap intervals over the seeds (:mod:`sb3_fed.experiments.intervals`), in the same folder:
+
+=====================  =======================================================================
+``seeds.csv``          group, label, run, seed, node, mean rate (kbps): one row per run and node
+``intervals.csv``      kind (``method``: the mean over seeds; ``difference``: a method's mean minus
+                       a later one's), group, versus, seeds, estimate, low, high, level, decision
+                       (``>``, ``<`` or ``undecided`` for the differences)
+``seeds.json``         the inputs (runs and config hashes, seed, runs), written last
+=====================  =======================================================================
+
+It needs every run's ``model.zip``; the committed results hold none, so there it is skipped with a
+note (a fresh ``sagin-fed run validation`` has them).
+
 System model (:func:`run_system_model`, no training), in ``DIR/system_model/``: ``orbit.csv``
 (satellite position, elevation and LR distance over time for both handover rules),
 ``fas_correlation.csv`` (the port correlation R), ``rate_cdf.csv`` and ``rate_summary.csv``
@@ -55,9 +70,11 @@ from sagin_envs.hotspot import build_config
 from sagin_envs.vector import SAGINVectorEnv
 from sb3_fed.evaluation import model_policy, validate_federation
 from sb3_fed.experiments.grid import CONFIG_VERSION, METHODS, Budget, get_budget
+from sb3_fed.experiments.intervals import bootstrap_interval, difference_interval
 from sb3_fed.experiments.models import load_model, make_run_federation
 from sb3_fed.experiments.results import (
     DONE_FILE,
+    MODEL_FILE,
     RunData,
     experiment_dir,
     final_window_mean,
@@ -71,6 +88,9 @@ VALIDATION_SEED = 1_000_003
 #: Seed of the system-model statistics.
 SYSTEM_SEED = 2_000_003
 VALIDATION_CONFIG = "validation.json"
+SEEDS_CONFIG = "seeds.json"
+#: coverage of the intervals over seeds
+INTERVAL_LEVEL = 0.95
 SYSTEM_CONFIG = "system.json"
 #: quantiles stored for the rate CDFs
 CDF_QUANTILES = np.linspace(0.0, 1.0, 201)
@@ -222,6 +242,105 @@ def run_validation(
     _write_csv(out / "rates.csv", ["policy", "node", "run", *(f"slot_{t + 1}" for t in range(horizon))], raw)
     write_json(config_path, inputs)
     write_json(out / DONE_FILE, {"policies": [p[0] for p in policies], "n_runs": n_runs})
+    return out
+
+
+def run_seed_validation(
+    results: str | os.PathLike,
+    budget: str | Budget = "quick",
+    threshold_mode: str = "absolute",
+    source: str = "training_comparison",
+    n_runs: int | None = None,
+    progress: bool = True,
+) -> Path | None:
+    """Validate every finished run of ``source`` (not only the median one) and bound each method's
+    mean over seeds, and each difference of two methods' means, by a 95 % bootstrap interval.
+
+    :param results: the results folder
+    :param budget: the budget (its ``eval_runs`` is the default ``n_runs``)
+    :param threshold_mode: which variant of ``source`` to read
+    :param source: the training experiment
+    :param n_runs: fresh environments per node (paper: 100)
+    :param progress: a progress bar over the runs
+    :return: the validation folder, or None when some run's model is not on disk (skipped, with a note)
+    """
+    budget = get_budget(budget)
+    n_runs = budget.eval_runs if n_runs is None else n_runs
+    by_group = load_runs(results, source, threshold_mode)
+    out = experiment_dir(results, "validation", threshold_mode)
+    missing = [r.run_id for runs in by_group.values() for r in runs if not (r.run_dir / MODEL_FILE).exists()]
+    if missing:
+        print(
+            f"validation of every seed skipped: {len(missing)} runs have no {MODEL_FILE} "
+            f"(e.g. {missing[0]}; committed results hold no models)"
+        )
+        return None
+    inputs = {
+        "config_version": CONFIG_VERSION,
+        "source": source,
+        "threshold_mode": threshold_mode,
+        "n_runs": n_runs,
+        "seed": VALIDATION_SEED,
+        "deterministic": True,
+        "level": INTERVAL_LEVEL,
+        "runs": {g: {r.run_id: r.spec.config_hash() for r in runs} for g, runs in by_group.items()},
+    }
+    config_path = out / SEEDS_CONFIG
+    if config_path.exists() and json.loads(config_path.read_text()) == inputs:
+        return out
+    config_path.unlink(missing_ok=True)
+    first = next(run for runs in by_group.values() for run in runs)
+    federation = make_run_federation(first.spec)
+    bar = tqdm(total=sum(map(len, by_group.values())), unit="run", desc="every seed") if progress else None
+    rows, per_seed = [], {}
+    for group, runs in by_group.items():
+        per_seed[group] = []
+        for run in runs:
+            model, _ = load_model(run.run_dir)
+            node_results = validate_federation(
+                lambda n, model=model: model_policy(model, node=n),
+                federation,
+                n_runs=n_runs,
+                seed=VALIDATION_SEED,
+            )
+            label = METHODS[run.spec.method][0]
+            for node, result in node_results.items():
+                rows.append([group, label, run.run_id, run.spec.seed, node, result.mean_rate])
+            per_seed[group].append(node_results["all"].mean_rate)
+            if bar is not None:
+                bar.update(1)
+    if bar is not None:
+        bar.close()
+    groups = [g for g in by_group if len(per_seed[g]) >= 2]
+    intervals = []
+    for group in groups:
+        ci = bootstrap_interval(per_seed[group], level=INTERVAL_LEVEL)
+        intervals.append(
+            ["method", group, "", len(per_seed[group]), ci.estimate, ci.low, ci.high, ci.level, ""]
+        )
+    for i, group in enumerate(groups):
+        for other in groups[i + 1 :]:
+            ci = difference_interval(per_seed[group], per_seed[other], level=INTERVAL_LEVEL)
+            intervals.append(
+                [
+                    "difference",
+                    group,
+                    other,
+                    len(per_seed[group]),
+                    ci.estimate,
+                    ci.low,
+                    ci.high,
+                    ci.level,
+                    ci.decision,
+                ]
+            )
+    _write_csv(out / "seeds.csv", ["group", "label", "run_id", "seed", "node", "mean_rate_kbps"], rows)
+    _write_csv(
+        out / "intervals.csv",
+        ["kind", "group", "versus", "n_seeds", "estimate", "low", "high", "level", "decision"],
+        intervals,
+    )
+    write_json(config_path, inputs)
     return out
 
 

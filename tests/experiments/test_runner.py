@@ -220,7 +220,7 @@ def test_parallel_workers_give_the_same_results_and_report_failures(tmp_path, mo
 
 
 def test_validation_uses_the_median_run_and_the_reference_bounds(tmp_path):
-    from sb3_fed.experiments.validation import median_and_worst, run_validation
+    from sb3_fed.experiments.validation import median_and_worst, run_seed_validation, run_validation
 
     run_experiment("validation", "test", seeds=3, out=tmp_path, progress=False)
     out = tmp_path / "validation"
@@ -259,6 +259,32 @@ def test_validation_uses_the_median_run_and_the_reference_bounds(tmp_path):
     mtime = (out / "summary.csv").stat().st_mtime_ns
     run_validation(tmp_path, "test", progress=False)  # unchanged inputs: skipped
     assert (out / "summary.csv").stat().st_mtime_ns == mtime
+
+    # every seed, then the intervals over seeds
+    with open(out / "seeds.csv", newline="") as handle:
+        seeds = list(csv.DictReader(handle))
+    assert len(seeds) == 4 * 3 * (3 + 1)  # 4 methods x 3 seeds x (3 nodes + all)
+    for row in (r for r in everything if r["kind"] == "method"):  # the median run's row is the same number
+        same = [s for s in seeds if s["run_id"] == row["source_run"] and s["node"] == "all"]
+        assert float(same[0]["mean_rate_kbps"]) == pytest.approx(float(row["mean_rate_kbps"]), rel=1e-12)
+    with open(out / "intervals.csv", newline="") as handle:
+        intervals = list(csv.DictReader(handle))
+    methods = [r for r in intervals if r["kind"] == "method"]
+    assert [r["group"] for r in methods] == ["fedpg-ap", "fedpg-np", "fedpg-fp", "svrpg"]
+    for row in methods:
+        rates = [
+            float(s["mean_rate_kbps"]) for s in seeds if s["group"] == row["group"] and s["node"] == "all"
+        ]
+        assert float(row["estimate"]) == pytest.approx(np.mean(rates), rel=1e-12)
+        assert min(rates) <= float(row["low"]) <= float(row["estimate"]) <= float(row["high"]) <= max(rates)
+    differences = [r for r in intervals if r["kind"] == "difference"]
+    assert len(differences) == 6 and {r["decision"] for r in differences} <= {">", "<", "undecided"}
+    mtime = (out / "seeds.csv").stat().st_mtime_ns
+    run_seed_validation(tmp_path, "test", progress=False)  # unchanged inputs: skipped
+    assert (out / "seeds.csv").stat().st_mtime_ns == mtime
+    (tmp_path / "training_comparison" / "svrpg_seed0" / "model.zip").unlink()
+    (out / "seeds.json").unlink()
+    assert run_seed_validation(tmp_path, "test", progress=False) is None  # a model is missing: skipped
 
 
 def test_system_model_statistics(tmp_path):
