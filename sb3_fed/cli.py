@@ -251,7 +251,8 @@ def _print_results(name: str, results: Sequence[Any], out: str, threshold_mode: 
     runs = ", ".join(f"{n} {status}" for status, n in counts.items())
     folder = experiment_dir(out, name, threshold_mode)
     if experiment.kind == "validation":
-        print(f"{name}: runs of {experiment.source}: {runs}; median runs validated -> {folder}")
+        seeds = "every seed" if (folder / "seeds.csv").exists() else "not every seed (no models)"
+        print(f"{name}: runs of {experiment.source}: {runs}; median runs and {seeds} validated -> {folder}")
     elif experiment.kind == "system":
         print(f"{name}: env statistics -> {folder}")
     else:

@@ -113,9 +113,9 @@ def test_the_readme_is_a_front_page():
     text = README.read_text()
     assert len(text.splitlines()) <= 125
     assert "DESIGN.md" not in text and 'arxiv.org/"' not in text
-    # the result table: five rows, one unit, one named protocol
+    # the result table: six rows, one unit, one named protocol
     (table,) = re.findall(r"\| policy \| mean rate \(kbps\) \|\n\|---\|---:\|\n((?:\|.*\|\n)+)", text)
-    assert len(table.strip().splitlines()) == 5
+    assert len(table.strip().splitlines()) == 6
     assert "100 fresh environments" in text and "deterministic policies" in text
 
 

@@ -34,7 +34,7 @@ With ``--run RUN`` (a trained run folder) it measures that run's policy instead,
 its own federation: its rate; its flight with the LoS co-phasing of ``oracle+los-phases`` (what its
 phases lose); and the RMS error of its phases against that co-phasing at the positions it flies
 to, after removing the best common rotation (which changes no rate), in radians (uniform random
-phases: about 1.81).
+phases: about 1.72 for M = 120).
 
 Run: ``python results/upa/limits.py --seed 101 --episodes 10 --out results/upa/limits-seed101.json``
 or ``python results/upa/limits.py --run results/upa/train/RUN_ID --episodes 10``.

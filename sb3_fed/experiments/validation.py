@@ -32,10 +32,12 @@ run: each finished run of every method validated as above (same environments, se
 95 % bootstrap intervals over the seeds (:mod:`sb3_fed.experiments.intervals`), in the same folder:
 
 =====================  =======================================================================
-``seeds.csv``          group, label, run, seed, node, mean rate (kbps): one row per run and node
+``seeds.csv``          group, label, run, seed, mode (``deterministic``: the paper's protocol;
+                       ``sampled``: actions drawn from the policy, torch seeded with the
+                       validation seed), node, mean rate (kbps): one row per run, mode and node
 ``intervals.csv``      kind (``method``: the mean over seeds; ``difference``: a method's mean minus
-                       a later one's), group, versus, seeds, estimate, low, high, level, decision
-                       (``>``, ``<`` or ``undecided`` for the differences)
+                       a later one's), mode, group, versus, seeds, estimate, low, high, level,
+                       decision (``>``, ``<`` or ``undecided`` for the differences)
 ``seeds.json``         the inputs (runs and config hashes, seed, runs), written last
 =====================  =======================================================================
 
@@ -59,6 +61,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import torch as th
 from tqdm.auto import tqdm
 
 from sagin_envs.baselines import REFERENCE_POLICIES, AlignedHoverPolicy, RandomPolicy
@@ -89,6 +92,8 @@ VALIDATION_SEED = 1_000_003
 SYSTEM_SEED = 2_000_003
 VALIDATION_CONFIG = "validation.json"
 SEEDS_CONFIG = "seeds.json"
+#: the policies validated for every seed: the mode of each action distribution (the paper's), and samples of it
+POLICY_MODES = ("deterministic", "sampled")
 #: coverage of the intervals over seeds
 INTERVAL_LEVEL = 0.95
 SYSTEM_CONFIG = "system.json"
@@ -283,6 +288,7 @@ def run_seed_validation(
         "seed": VALIDATION_SEED,
         "deterministic": True,
         "level": INTERVAL_LEVEL,
+        "modes": list(POLICY_MODES),
         "runs": {g: {r.run_id: r.spec.config_hash() for r in runs} for g, runs in by_group.items()},
     }
     config_path = out / SEEDS_CONFIG
@@ -292,52 +298,61 @@ def run_seed_validation(
     first = next(run for runs in by_group.values() for run in runs)
     federation = make_run_federation(first.spec)
     bar = tqdm(total=sum(map(len, by_group.values())), unit="run", desc="every seed") if progress else None
-    rows, per_seed = [], {}
+    rows = []
+    per_seed: dict[str, dict[str, list[float]]] = {mode: {} for mode in POLICY_MODES}
     for group, runs in by_group.items():
-        per_seed[group] = []
         for run in runs:
             model, _ = load_model(run.run_dir)
-            node_results = validate_federation(
-                lambda n, model=model: model_policy(model, node=n),
-                federation,
-                n_runs=n_runs,
-                seed=VALIDATION_SEED,
-            )
             label = METHODS[run.spec.method][0]
-            for node, result in node_results.items():
-                rows.append([group, label, run.run_id, run.spec.seed, node, result.mean_rate])
-            per_seed[group].append(node_results["all"].mean_rate)
+            for mode in POLICY_MODES:
+                deterministic = mode == "deterministic"
+                th.manual_seed(
+                    VALIDATION_SEED
+                )  # the sampled policy draws from torch: the same draws every time
+                node_results = validate_federation(
+                    lambda n, model=model, d=deterministic: model_policy(model, node=n, deterministic=d),
+                    federation,
+                    n_runs=n_runs,
+                    seed=VALIDATION_SEED,
+                )
+                for node, result in node_results.items():
+                    rows.append([group, label, run.run_id, run.spec.seed, mode, node, result.mean_rate])
+                per_seed[mode].setdefault(group, []).append(node_results["all"].mean_rate)
             if bar is not None:
                 bar.update(1)
     if bar is not None:
         bar.close()
-    groups = [g for g in by_group if len(per_seed[g]) >= 2]
     intervals = []
-    for group in groups:
-        ci = bootstrap_interval(per_seed[group], level=INTERVAL_LEVEL)
-        intervals.append(
-            ["method", group, "", len(per_seed[group]), ci.estimate, ci.low, ci.high, ci.level, ""]
-        )
-    for i, group in enumerate(groups):
-        for other in groups[i + 1 :]:
-            ci = difference_interval(per_seed[group], per_seed[other], level=INTERVAL_LEVEL)
+    for mode, by_method in per_seed.items():
+        groups = [g for g, values in by_method.items() if len(values) >= 2]
+        for group in groups:
+            ci = bootstrap_interval(by_method[group], level=INTERVAL_LEVEL)
             intervals.append(
-                [
-                    "difference",
-                    group,
-                    other,
-                    len(per_seed[group]),
-                    ci.estimate,
-                    ci.low,
-                    ci.high,
-                    ci.level,
-                    ci.decision,
-                ]
+                ["method", mode, group, "", len(by_method[group]), ci.estimate, ci.low, ci.high, ci.level, ""]
             )
-    _write_csv(out / "seeds.csv", ["group", "label", "run_id", "seed", "node", "mean_rate_kbps"], rows)
+        for i, group in enumerate(groups):
+            for other in groups[i + 1 :]:
+                ci = difference_interval(by_method[group], by_method[other], level=INTERVAL_LEVEL)
+                intervals.append(
+                    [
+                        "difference",
+                        mode,
+                        group,
+                        other,
+                        len(by_method[group]),
+                        ci.estimate,
+                        ci.low,
+                        ci.high,
+                        ci.level,
+                        ci.decision,
+                    ]
+                )
+    _write_csv(
+        out / "seeds.csv", ["group", "label", "run_id", "seed", "mode", "node", "mean_rate_kbps"], rows
+    )
     _write_csv(
         out / "intervals.csv",
-        ["kind", "group", "versus", "n_seeds", "estimate", "low", "high", "level", "decision"],
+        ["kind", "mode", "group", "versus", "n_seeds", "estimate", "low", "high", "level", "decision"],
         intervals,
     )
     write_json(config_path, inputs)

@@ -260,28 +260,41 @@ def test_validation_uses_the_median_run_and_the_reference_bounds(tmp_path):
     run_validation(tmp_path, "test", progress=False)  # unchanged inputs: skipped
     assert (out / "summary.csv").stat().st_mtime_ns == mtime
 
-    # every seed, then the intervals over seeds
+    # every seed, deterministic and sampled, then the intervals over seeds
     with open(out / "seeds.csv", newline="") as handle:
         seeds = list(csv.DictReader(handle))
-    assert len(seeds) == 4 * 3 * (3 + 1)  # 4 methods x 3 seeds x (3 nodes + all)
+    assert len(seeds) == 4 * 3 * 2 * (3 + 1)  # 4 methods x 3 seeds x 2 modes x (3 nodes + all)
     for row in (r for r in everything if r["kind"] == "method"):  # the median run's row is the same number
-        same = [s for s in seeds if s["run_id"] == row["source_run"] and s["node"] == "all"]
+        same = [
+            s
+            for s in seeds
+            if s["run_id"] == row["source_run"] and s["node"] == "all" and s["mode"] == "deterministic"
+        ]
         assert float(same[0]["mean_rate_kbps"]) == pytest.approx(float(row["mean_rate_kbps"]), rel=1e-12)
     with open(out / "intervals.csv", newline="") as handle:
         intervals = list(csv.DictReader(handle))
-    methods = [r for r in intervals if r["kind"] == "method"]
-    assert [r["group"] for r in methods] == ["fedpg-ap", "fedpg-np", "fedpg-fp", "svrpg"]
-    for row in methods:
-        rates = [
-            float(s["mean_rate_kbps"]) for s in seeds if s["group"] == row["group"] and s["node"] == "all"
-        ]
-        assert float(row["estimate"]) == pytest.approx(np.mean(rates), rel=1e-12)
-        assert min(rates) <= float(row["low"]) <= float(row["estimate"]) <= float(row["high"]) <= max(rates)
-    differences = [r for r in intervals if r["kind"] == "difference"]
-    assert len(differences) == 6 and {r["decision"] for r in differences} <= {">", "<", "undecided"}
+    for mode in ("deterministic", "sampled"):
+        methods = [r for r in intervals if r["kind"] == "method" and r["mode"] == mode]
+        assert [r["group"] for r in methods] == ["fedpg-ap", "fedpg-np", "fedpg-fp", "svrpg"]
+        for row in methods:
+            rates = [
+                float(s["mean_rate_kbps"])
+                for s in seeds
+                if s["group"] == row["group"] and s["node"] == "all" and s["mode"] == mode
+            ]
+            assert float(row["estimate"]) == pytest.approx(np.mean(rates), rel=1e-12)
+            assert (
+                min(rates) <= float(row["low"]) <= float(row["estimate"]) <= float(row["high"]) <= max(rates)
+            )
+        differences = [r for r in intervals if r["kind"] == "difference" and r["mode"] == mode]
+        assert len(differences) == 6 and {r["decision"] for r in differences} <= {">", "<", "undecided"}
     mtime = (out / "seeds.csv").stat().st_mtime_ns
     run_seed_validation(tmp_path, "test", progress=False)  # unchanged inputs: skipped
     assert (out / "seeds.csv").stat().st_mtime_ns == mtime
+    first = (out / "seeds.csv").read_text()
+    (out / "seeds.json").unlink()
+    run_seed_validation(tmp_path, "test", progress=False)  # recomputed: the sampled draws repeat
+    assert (out / "seeds.csv").read_text() == first
     (tmp_path / "training_comparison" / "svrpg_seed0" / "model.zip").unlink()
     (out / "seeds.json").unlink()
     assert run_seed_validation(tmp_path, "test", progress=False) is None  # a model is missing: skipped
