@@ -59,6 +59,26 @@ ENV = {"los": "upa", "handover": "elevation"}
 NOISE = (0.25, 0.5, 1.0)
 
 
+def cophased(oracle: CSIOraclePolicy, obs, flight, los_only: bool = False, all_users: bool = False):
+    """The oracle's co-phasing (phase indices, (B, M)) at the position the move ``flight`` reaches.
+
+    :param los_only: co-phase for the LR link's LoS part instead of the slot's channel (no fading)
+    :param all_users: co-phase for every user instead of the slot's served ones
+    """
+    n, config, channel = oracle.num_envs, oracle.config, oracle.channel
+    uav, users, active = oracle._state(obs)
+    moved = fly(uav, np.asarray(flight, dtype=np.float64).reshape(n, 2), config)
+    if los_only:
+        lr = channel.los.lr(np.broadcast_to(oracle.base.simulator.satellite, moved.shape), moved)
+    else:
+        lr = np.asarray(oracle.base.oracle_lr_channel())
+    scale = channel.ru_scale(moved, users).reshape(n, 1, -1)
+    steering = channel.los.ru_steering(moved, users).reshape(n, 1, config.n_users, -1)
+    served = np.ones_like(active) if all_users else np.where(active.any(axis=-1, keepdims=True), active, True)
+    weight = scale * served[:, None, :]
+    return oracle._quantise(oracle._cophase(lr.reshape(n, 1, config.n_elements), weight, steering))[:, 0]
+
+
 class AlignedFlightOraclePhases(CSIOraclePolicy):
     """Aligned-hover's move; the oracle's co-phasing for the position that move reaches."""
 
@@ -67,17 +87,8 @@ class AlignedFlightOraclePhases(CSIOraclePolicy):
         self.hover = AlignedHoverPolicy(env)
 
     def __call__(self, obs, info=None):
-        flight = np.asarray(self.hover(obs, info)["flight"]).reshape(self.num_envs, 2)
-        uav, users, active = self._state(obs)
-        moved = fly(uav, flight, self.config)
-        lr = np.asarray(self.base.oracle_lr_channel()).reshape(self.num_envs, 1, self.config.n_elements)
-        scale = self.channel.ru_scale(moved, users).reshape(self.num_envs, 1, -1)
-        steering = self.channel.los.ru_steering(moved, users).reshape(
-            self.num_envs, 1, self.config.n_users, -1
-        )
-        served = np.where(active.any(axis=-1, keepdims=True), active, True)
-        ris = self._quantise(self._cophase(lr, scale * served[:, None, :], steering))[:, 0]
-        return self._action(flight, ris)
+        flight = np.asarray(self.hover(obs, info)["flight"])
+        return self._action(flight.reshape(self.num_envs, 2), cophased(self, obs, flight))
 
 
 class LoSPhases(CSIOraclePolicy):
@@ -85,16 +96,7 @@ class LoSPhases(CSIOraclePolicy):
 
     def phases_at(self, obs, flight):
         """The LoS co-phasing (phase indices, (B, M)) for the served users, after the move ``flight``."""
-        uav, users, active = self._state(obs)
-        moved = fly(uav, np.asarray(flight, dtype=np.float64).reshape(self.num_envs, 2), self.config)
-        satellite = np.broadcast_to(self.base.simulator.satellite, moved.shape)
-        lr = self.channel.los.lr(satellite, moved).reshape(self.num_envs, 1, self.config.n_elements)
-        scale = self.channel.ru_scale(moved, users).reshape(self.num_envs, 1, -1)
-        steering = self.channel.los.ru_steering(moved, users).reshape(
-            self.num_envs, 1, self.config.n_users, -1
-        )
-        served = np.where(active.any(axis=-1, keepdims=True), active, True)
-        return self._quantise(self._cophase(lr, scale * served[:, None, :], steering))[:, 0]
+        return cophased(self, obs, flight, los_only=True)
 
     def __call__(self, obs, info=None):
         flight = np.asarray(super().__call__(obs, info)["flight"]).reshape(self.num_envs, 2)
@@ -150,14 +152,7 @@ class AllUsersPhases(CSIOraclePolicy):
 
     def __call__(self, obs, info=None):
         flight = np.asarray(super().__call__(obs, info)["flight"]).reshape(self.num_envs, 2)
-        uav, users, _ = self._state(obs)
-        moved = fly(uav, flight, self.config)
-        lr = np.asarray(self.base.oracle_lr_channel()).reshape(self.num_envs, 1, self.config.n_elements)
-        scale = self.channel.ru_scale(moved, users).reshape(self.num_envs, 1, -1)
-        steering = self.channel.los.ru_steering(moved, users).reshape(
-            self.num_envs, 1, self.config.n_users, -1
-        )
-        return self._action(flight, self._quantise(self._cophase(lr, scale, steering))[:, 0])
+        return self._action(flight, cophased(self, obs, flight, all_users=True))
 
 
 class OracleWithPhases:
