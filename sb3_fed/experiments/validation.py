@@ -148,6 +148,27 @@ def _reference_policies() -> dict[str, type]:
     }
 
 
+def _sources(
+    results: str | os.PathLike, budget: str | Budget, threshold_mode: str, source: str, n_runs: int | None
+) -> tuple[int, dict[str, list[RunData]], Path, dict[str, Any]]:
+    """What both validations read: the number of environments, the runs by group, the output
+    folder, and the inputs they share (recorded to skip an unchanged validation)."""
+    n_runs = get_budget(budget).eval_runs if n_runs is None else n_runs
+    base = {
+        "config_version": CONFIG_VERSION,
+        "source": source,
+        "threshold_mode": threshold_mode,
+        "n_runs": n_runs,
+        "seed": VALIDATION_SEED,
+    }
+    return (
+        n_runs,
+        load_runs(results, source, threshold_mode),
+        experiment_dir(results, "validation", threshold_mode),
+        base,
+    )
+
+
 def run_validation(
     results: str | os.PathLike,
     budget: str | Budget = "quick",
@@ -166,11 +187,8 @@ def run_validation(
     :param progress: a progress bar over the policies
     :return: the validation folder
     """
-    budget = get_budget(budget)
-    n_runs = budget.eval_runs if n_runs is None else n_runs
     manifest = load_manifest(results, source, threshold_mode)
-    by_group = load_runs(results, source, threshold_mode)
-    out = experiment_dir(results, "validation", threshold_mode)
+    n_runs, by_group, out, base = _sources(results, budget, threshold_mode, source, n_runs)
     chosen: dict[str, RunData] = {}
     for group, runs in by_group.items():
         if not runs:
@@ -180,11 +198,7 @@ def run_validation(
             )
         chosen[group] = median_and_worst(runs, manifest["final_traces"])[0]
     inputs = {
-        "config_version": CONFIG_VERSION,
-        "source": source,
-        "threshold_mode": threshold_mode,
-        "n_runs": n_runs,
-        "seed": VALIDATION_SEED,
+        **base,
         "deterministic": True,
         "median_runs": {
             g: {"run_id": r.run_id, "config_hash": r.spec.config_hash()} for g, r in chosen.items()
@@ -269,10 +283,7 @@ def run_seed_validation(
     :param progress: a progress bar over the runs
     :return: the validation folder, or None when some run's model is not on disk (skipped, with a note)
     """
-    budget = get_budget(budget)
-    n_runs = budget.eval_runs if n_runs is None else n_runs
-    by_group = load_runs(results, source, threshold_mode)
-    out = experiment_dir(results, "validation", threshold_mode)
+    n_runs, by_group, out, base = _sources(results, budget, threshold_mode, source, n_runs)
     missing = [r.run_id for runs in by_group.values() for r in runs if not (r.run_dir / MODEL_FILE).exists()]
     if missing:
         print(
@@ -281,12 +292,7 @@ def run_seed_validation(
         )
         return None
     inputs = {
-        "config_version": CONFIG_VERSION,
-        "source": source,
-        "threshold_mode": threshold_mode,
-        "n_runs": n_runs,
-        "seed": VALIDATION_SEED,
-        "deterministic": True,
+        **base,
         "level": INTERVAL_LEVEL,
         "modes": list(POLICY_MODES),
         "runs": {g: {r.run_id: r.spec.config_hash() for r in runs} for g, runs in by_group.items()},
