@@ -37,7 +37,7 @@ to, after removing the best common rotation (which changes no rate), in radians 
 phases: about 1.72 for M = 120).
 
 Run: ``python results/upa/limits.py --seed 101 --episodes 10 --out results/upa/limits-seed101.json``
-or ``python results/upa/limits.py --run results/upa/train/RUN_ID --episodes 10``.
+or ``python results/upa/limits.py --run results/upa/state/train/fedpg-ap_seed101 --episodes 10``.
 Prints a table, then a JSON line.
 """
 
@@ -52,7 +52,7 @@ import time
 import numpy as np
 
 from sagin_envs import make_federation
-from sagin_envs.baselines import AlignedHoverPolicy, CSIOraclePolicy, RandomPolicy, rollout
+from sagin_envs.baselines import AlignedHoverPolicy, CSIOraclePolicy, RandomPolicy, _served, rollout
 from sagin_envs.geometry import fly
 
 ENV = {"los": "upa", "handover": "elevation"}
@@ -74,7 +74,7 @@ def cophased(oracle: CSIOraclePolicy, obs, flight, los_only: bool = False, all_u
         lr = np.asarray(oracle.base.oracle_lr_channel())
     scale = channel.ru_scale(moved, users).reshape(n, 1, -1)
     steering = channel.los.ru_steering(moved, users).reshape(n, 1, config.n_users, -1)
-    served = np.ones_like(active) if all_users else np.where(active.any(axis=-1, keepdims=True), active, True)
+    served = np.ones_like(active) if all_users else _served(active)
     weight = scale * served[:, None, :]
     return oracle._quantise(oracle._cophase(lr.reshape(n, 1, config.n_elements), weight, steering))[:, 0]
 
@@ -120,7 +120,7 @@ class RampPhases(CSIOraclePolicy):
         flight = np.asarray(super().__call__(obs, info)["flight"]).reshape(self.num_envs, 2)
         uav, users, active = self._state(obs)
         moved = fly(uav, flight, self.config)
-        served = np.where(active.any(axis=-1, keepdims=True), active, True)
+        served = _served(active)
         satellite = np.broadcast_to(self.base.simulator.satellite, moved.shape)
         to_sat = satellite - moved
         u_sat = (to_sat / np.linalg.norm(to_sat, axis=-1, keepdims=True))[:, :2]
@@ -192,12 +192,14 @@ def one_slot_late(env):
 
 def noisy(env, sigma, rng):
     levels = env.unwrapped.config.phase_levels
+    policy = OracleWithPhases(env, None)
 
     def phases(ris, t):
         phase = 2 * np.pi * ris / levels + rng.normal(0.0, sigma, size=ris.shape)
-        return np.mod(np.rint(np.mod(phase, 2 * np.pi) * levels / (2 * np.pi)), levels).astype(np.int64)
+        return policy.oracle._quantise(phase)  # to the C levels, as the oracle's own phases
 
-    return OracleWithPhases(env, phases)
+    policy.phases = phases
+    return policy
 
 
 class Recorder:

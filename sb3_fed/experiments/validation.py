@@ -312,9 +312,8 @@ def run_seed_validation(
             label = METHODS[run.spec.method][0]
             for mode in POLICY_MODES:
                 deterministic = mode == "deterministic"
-                th.manual_seed(
-                    VALIDATION_SEED
-                )  # the sampled policy draws from torch: the same draws every time
+                # the sampled policy draws from torch: the same draws every time
+                th.manual_seed(VALIDATION_SEED)
                 node_results = validate_federation(
                     lambda n, model=model, d=deterministic: model_policy(model, node=n, deterministic=d),
                     federation,
