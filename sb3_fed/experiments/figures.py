@@ -37,7 +37,7 @@ from __future__ import annotations
 import inspect
 import json
 import os
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -279,13 +279,17 @@ def per_node_traces(run: RunData) -> RunData:
     return RunData(run.run_id, run.spec, metrics, run.done, run.run_dir)
 
 
-def honest_reward(run: RunData) -> RunData:
+def honest_reward(run: RunData, faulty: Iterable[int] | None = None) -> RunData:
     """``run`` with a column ``honest_reward``: the mean total reward over its nodes without a fault.
 
     A random-action node's own low reward and a crashed node's missing one are not the rule's doing,
     so the SAGIN part of ``byzantine`` compares rules on the honest nodes.
+
+    :param run: a run of ``byzantine``
+    :param faulty: the nodes to leave out (None: the run's own faulty nodes); an attack-free run
+        scored on an attacked run's honest nodes is the like-for-like reference
     """
-    faulty = {node for node, _ in run.spec.faults}
+    faulty = {node for node, _ in run.spec.faults} if faulty is None else set(faulty)
     columns = [f"total_reward_node_{n}" for n in range(run.spec.n_hotspots) if n not in faulty]
     metrics = dict(run.metrics)
     metrics["honest_reward"] = np.nanmean(np.stack([run.metrics[c] for c in columns]), axis=0)
@@ -344,23 +348,27 @@ def byzantine_sagin_summary(results: str | os.PathLike) -> list[dict[str, Any]]:
 
     Columns: ``attack``, ``rule``, ``runs``, ``final_reward`` (mean over seeds of the honest nodes'
     total reward over the final window, the experiments' "final total reward"), ``final_reward_std``
-    and ``share_of_attack_free``: ``final_reward`` / the attack-free mean rule's (plain FedPG-AP).
+    and ``share_of_attack_free``: ``final_reward`` / the attack-free mean rule's (plain FedPG-AP)
+    on the same honest nodes, since the hotspots differ in what they can reach.
 
     :param results: the results folder
     """
     manifest, table = _byzantine_groups(results, "sagin")
     window = manifest["final_traces"]
 
-    def final(runs: list[RunData]) -> np.ndarray:
-        return np.array([final_window_mean(honest_reward(r).metrics, "honest_reward", window) for r in runs])
+    def final(runs: list[RunData], faulty: set[int] | None = None) -> np.ndarray:
+        return np.array(
+            [final_window_mean(honest_reward(r, faulty).metrics, "honest_reward", window) for r in runs]
+        )
 
     reference = table.get("none", {}).get("mean", (None, []))[1]
-    base = float(final(reference).mean()) if reference else float("nan")
     rows = []
     for attack, rules in table.items():
         for rule, (_, runs) in rules.items():
             if runs:
                 values = final(runs)
+                faulty = {node for node, _ in runs[0].spec.faults}
+                base = float(final(reference, faulty).mean()) if reference else float("nan")
                 rows.append(
                     {
                         "attack": attack,

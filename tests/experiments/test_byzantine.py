@@ -205,3 +205,20 @@ def test_the_sagin_figure_and_summary(results):
     rows_csv = _rows(run.run_dir / "metrics.csv")
     expected = np.mean([[float(r[f"total_reward_node_{n}"]) for n in range(1, 5)] for r in rows_csv], axis=1)
     np.testing.assert_allclose(honest_reward(run).metrics["honest_reward"], expected, rtol=1e-12)
+    # the share compares like for like: the attack-free mean runs scored on the same honest nodes
+    window = json.loads((results / "byzantine" / "experiment.json").read_text())["final_traces"]
+    free = load_runs(results, "byzantine")["sagin-none-mean"][0]
+    free_rows = _rows(free.run_dir / "metrics.csv")
+    free_honest = np.mean(
+        [[float(r[f"total_reward_node_{n}"]) for n in range(1, 5)] for r in free_rows], axis=1
+    )
+    np.testing.assert_allclose(
+        honest_reward(free, faulty={0}).metrics["honest_reward"], free_honest, rtol=1e-12
+    )
+    attacked = rows[("sign_flip", "median")]
+    traces = np.array([float(r["traces"]) for r in rows_csv])
+    free_traces = np.array([float(r["traces"]) for r in free_rows])
+    expected_final = expected[traces >= traces[-1] - window].mean()
+    expected_base = free_honest[free_traces >= free_traces[-1] - window].mean()
+    assert attacked["final_reward"] == pytest.approx(expected_final, rel=1e-9)
+    assert attacked["share_of_attack_free"] == pytest.approx(expected_final / expected_base, rel=1e-9)
