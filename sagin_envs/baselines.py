@@ -61,7 +61,9 @@ class _ReferencePolicy:
         obs = np.asarray(obs, dtype=np.float64).reshape(self.num_envs, -1)
         half = np.asarray(config.area)
         uav = np.concatenate([obs[:, 3:5] * half, np.full((self.num_envs, 1), config.uav_altitude)], axis=-1)
-        per_user = obs[:, 6:].reshape(self.num_envs, config.n_users, PER_USER_FEATURES)
+        per_user = obs[:, 6 : 6 + PER_USER_FEATURES * config.n_users].reshape(
+            self.num_envs, config.n_users, PER_USER_FEATURES
+        )
         users = np.concatenate(
             [per_user[..., :2] * half, np.zeros((self.num_envs, config.n_users, 1))], axis=-1
         )

@@ -24,6 +24,7 @@ HANDOVERS = ("paper", "elevation")
 SAMPLERS = ("fast", "reference")
 SATELLITE_STARTS = ("pass_start", "random")
 FLIGHT_MODELS = ("polar", "cartesian")
+OBSERVATIONS = ("paper", "relative")
 
 
 def _check_positive_int(name: str, value: Any) -> int:
@@ -143,6 +144,10 @@ class SystemConfig:
         as a fraction of a turn, flight[1] the distance as a fraction of v_max) or
         ``"cartesian"`` (beyond the paper: displacement v_max (2 flight - 1) per axis, scaled
         down to length v_max when longer, so (0.5, 0.5) hovers)
+    :param observation: what s[t] holds, ``"paper"`` (Sec. III.C: positions, activations and FAS
+        flags) or ``"relative"`` (beyond the paper: the same, followed by every active user's offset
+        from the UAV, nu_k (p^U_k - p^R[t-1]) per horizontal axis; no new information, but the
+        way to the active users becomes a linear function of s[t])
     """
 
     n_users: int = 10
@@ -172,6 +177,7 @@ class SystemConfig:
     sampler: str = "fast"
     satellite_start: str = "pass_start"
     flight: str = "polar"
+    observation: str = "paper"
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
@@ -213,6 +219,7 @@ class SystemConfig:
         _check_choice("sampler", self.sampler, SAMPLERS)
         _check_choice("satellite_start", self.satellite_start, SATELLITE_STARTS)
         _check_choice("flight", self.flight, FLIGHT_MODELS)
+        _check_choice("observation", self.observation, OBSERVATIONS)
 
     # Derived quantities of the link budget (paper Sec. II.D and Table I).
     @property

@@ -130,7 +130,9 @@ class SAGINHotspotEnv(gym.Env):
 
     ## Observation Space
     ``Box(-1, 1, (6 + 5K,), float32)``: s[t] = <p^L[t], p^R[t-1], {p^U_k, nu_k[t], q_k}>
-    (Sec. III.C), positions normalised (see ``sagin_envs.simulator``).
+    (Sec. III.C), positions normalised (see ``sagin_envs.simulator``). With
+    ``observation="relative"`` (beyond the paper) ``(6 + 7K,)``: the same, then every active
+    user's horizontal offset from the UAV (0 for an inactive user).
 
     ## Rewards
     The mean rate of the slot's active users in kbps (r_n[t] = U^R_n[t] / K_n[t],

@@ -11,6 +11,8 @@ Observation layout (float32, every entry in [-1, 1]), dimension 6 + 5K:
 ``[x^L / x_max, y^L, z^L / h_sat, x^R / X, y^R / Y, z^R / z_uav, (x_k / X, y_k / Y, z_k, nu_k, q_k) for k]``
 where x_max is the largest |x^L| of a serving pass (the hotspot half-width under the
 paper's handover) and h_sat the satellite altitude. Raw values in metres are in ``info``.
+With ``observation="relative"`` (beyond the paper) 2K entries follow:
+``(nu_k (x_k - x^R) / X, nu_k (y_k - y^R) / Y) for k``, 0 for an inactive user.
 """
 
 from __future__ import annotations
@@ -26,11 +28,14 @@ from sagin_envs.config import HotspotProfile, ProfileSampler, SystemConfig
 from sagin_envs.geometry import fly, make_handover, sample_activation, sample_users, satellite_position
 
 PER_USER_FEATURES = 5
+RELATIVE_FEATURES = 2
 
 
 def observation_size(config: SystemConfig) -> int:
-    """Length of s[t]: satellite (3), UAV (3), and 5 features per user."""
-    return 6 + PER_USER_FEATURES * config.n_users
+    """Length of s[t]: satellite (3), UAV (3), 5 features per user, and with
+    ``observation="relative"`` the 2 offsets of each user from the UAV."""
+    offsets = RELATIVE_FEATURES * config.n_users if config.observation == "relative" else 0
+    return 6 + PER_USER_FEATURES * config.n_users + offsets
 
 
 @dataclass
@@ -124,7 +129,8 @@ class HotspotSimulator:
         return result
 
     def observation(self) -> np.ndarray:
-        """s[t] for every copy, normalised as in the module docstring: (B, 6 + 5K) float32."""
+        """s[t] for every copy, normalised as in the module docstring: (B, 6 + 5K) float32, or
+        (B, 6 + 7K) with ``observation="relative"``."""
         config = self.config
         satellite = self.satellite / np.array(
             [self._satellite_x_scale, 1.0, config.satellite_altitude], dtype=np.float64
@@ -140,7 +146,11 @@ class HotspotSimulator:
             ],
             axis=-1,
         ).reshape(self.num_copies, -1)
-        obs = np.concatenate([satellite, uav, users], axis=-1)
+        parts = [satellite, uav, users]
+        if config.observation == "relative":
+            offsets = (self.users[..., :2] - self.uav[:, None, :2]) / np.asarray(config.area)
+            parts.append((offsets * self.active[..., None]).reshape(self.num_copies, -1))
+        obs = np.concatenate(parts, axis=-1)
         return np.clip(obs, -1.0, 1.0).astype(np.float32)
 
     def state_info(self) -> dict[str, np.ndarray]:

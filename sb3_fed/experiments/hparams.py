@@ -41,7 +41,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from sagin_envs.config import FLIGHT_MODELS
+from sagin_envs.config import FLIGHT_MODELS, OBSERVATIONS
 from sb3_fed.experiments.grid import CREDITS, METHODS, PHASE_LOGITS, Budget, RunSpec, get_budget
 
 #: the Gymnasium id of the SAGIN hotspot env: the env key of the ``paper`` budget
@@ -108,7 +108,7 @@ class Key:
 #: key -> what it sets and its range. The native keys are RunSpec fields (``head`` is
 #: ``output_activation``; ``adam_beta1/2`` are ``adam_betas``); the learner keys go to
 #: ``local_learner_kwargs`` (``learning_rate`` and ``gamma`` also to the RunSpec's own fields);
-#: ``flight`` is the env's, added to the budget's ``env_kwargs``
+#: ``flight`` and ``observation`` are the env's (:data:`ENV_KEYS`), added to the budget's ``env_kwargs``
 KEYS: dict[str, Key] = {
     "learning_rate": Key(
         "any", 0.0, 1.0, low_open=True, doc="step size (master and nodes, or the learner's)"
@@ -127,11 +127,18 @@ KEYS: dict[str, Key] = {
         NATIVE, 0.0, 1e4, low_open=True, doc="step size of the phase vector, x learning_rate"
     ),
     "flight": Key("any", choices=FLIGHT_MODELS, doc="the env's flight action (SystemConfig(flight=...))"),
+    "observation": Key(
+        "any", choices=OBSERVATIONS, doc="what the env's state holds (SystemConfig(observation=...))"
+    ),
     "ent_coef": Key(LEARNER, 0.0, 1.0, doc="entropy coefficient of PPO / A2C"),
     "gae_lambda": Key(LEARNER, 0.0, 1.0, doc="GAE lambda of PPO / A2C"),
     "max_grad_norm": Key(LEARNER, 0.0, 100.0, low_open=True, doc="gradient clipping of PPO / A2C"),
     "clip_range": Key(PPO, 0.0, 1.0, low_open=True, doc="PPO's clip range"),
 }
+
+
+#: the keys that configure the env, not the learner
+ENV_KEYS = ("flight", "observation")
 
 
 def env_key(budget: str | Budget) -> str:
@@ -259,8 +266,8 @@ def spec_settings(entry: Mapping[str, Any], method: str, budget: str | Budget = 
     """The :class:`~sb3_fed.experiments.grid.RunSpec` fields of one file entry.
 
     Native methods: the keys are RunSpec fields (``head`` -> ``output_activation``,
-    ``adam_beta1/2`` -> ``adam_betas``, ``adam_eps``). Every method: ``flight`` goes into
-    ``env_kwargs``, on top of the budget's. Local learners: ``learning_rate``,
+    ``adam_beta1/2`` -> ``adam_betas``, ``adam_eps``). Every method: the env keys (``flight``,
+    ``observation``) go into ``env_kwargs``, on top of the budget's. Local learners: ``learning_rate``,
     ``gamma`` and the learner keys go into ``local_learner_kwargs``, built on the budget's
     (:meth:`~sb3_fed.experiments.grid.Budget.learner_kwargs`); ``learning_rate`` and ``gamma``
     also set the RunSpec's own fields.
@@ -272,8 +279,9 @@ def spec_settings(entry: Mapping[str, Any], method: str, budget: str | Budget = 
     budget = get_budget(budget)
     values = dict(entry)
     out: dict[str, Any] = {}
-    if "flight" in values:  # the env's: on top of the budget's problem size
-        out["env_kwargs"] = {**budget.env_kwargs, "flight": values.pop("flight")}
+    env = {key: values.pop(key) for key in ENV_KEYS if key in values}
+    if env:  # the env's: on top of the budget's problem size
+        out["env_kwargs"] = {**budget.env_kwargs, **env}
     learner = _learner(method)
     if learner is not None:
         gamma = values.pop("gamma", 0.99)

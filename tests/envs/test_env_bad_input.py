@@ -39,6 +39,7 @@ BAD_KWARGS: list[tuple[dict[str, Any], str]] = [
     ({"sampler": "slow"}, re.escape("sampler must be one of ['fast', 'reference']")),
     ({"flight": "spherical"}, re.escape("flight must be one of ['polar', 'cartesian'], got 'spherical'")),
     ({"flight": None}, re.escape("flight must be one of ['polar', 'cartesian'], got None")),
+    ({"observation": "raw"}, re.escape("observation must be one of ['paper', 'relative'], got 'raw'")),
     ({"ports": (5,)}, r"ports must be a tuple of 2 values"),
     ({"ports": (5, 5, 5)}, r"ports must be a tuple of 2 values"),
     ({"ports": 25}, r"ports must be a tuple of 2 values"),

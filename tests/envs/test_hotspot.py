@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
-import sagin_envs  # noqa: F401  (registers SAGIN-Hotspot-v0)
+import sagin_envs  # registers SAGIN-Hotspot-v0
 from sagin_envs import HotspotProfile, SAGINHotspotEnv, SystemConfig
 from sagin_envs.channel import ChannelModel
 
@@ -53,6 +53,7 @@ def _assert_same(a: Any, b: Any) -> None:
     [
         {},
         {"n_users": 2, "n_elements": 6, "los": "upa", "handover": "elevation"},
+        {**SMALL, "observation": "relative", "flight": "cartesian"},
         {"n_users": 1, "n_elements": 1, "phase_levels": 2, "ports": (1, 3), "link_budget": "physical"},
         {
             **SMALL,
@@ -212,6 +213,32 @@ def test_observation_layout_and_previous_uav_position() -> None:
             info["satellite_position"][2], rel=1e-6
         )
         observed_active = obs[6:].reshape(config.n_users, 5)[:, 3].astype(bool)
+
+
+def test_relative_observation_appends_the_active_users_offsets() -> None:
+    """observation="relative": the paper's s[t] unchanged, then nu_k (p^U_k - p^R[t-1]) / area per axis."""
+    paper = gym.make("SAGIN-Hotspot-v0", **SMALL, horizon=6)
+    relative = gym.make("SAGIN-Hotspot-v0", **SMALL, horizon=6, observation="relative")
+    config: SystemConfig = relative.unwrapped.config
+    k = config.n_users
+    assert relative.observation_space.shape == (6 + 7 * k,)
+    obs_p, _ = paper.reset(seed=3)
+    obs_r, info = relative.reset(seed=3)
+    action = {"flight": np.array([0.3, 0.8], dtype=np.float32), "ris": np.zeros(config.n_elements, np.int64)}
+    for _ in range(config.horizon):
+        np.testing.assert_array_equal(obs_r[: 6 + 5 * k], obs_p)
+        uav = obs_r[3:5] * np.asarray(config.area)  # p^R[t-1], as observed
+        active = obs_r[6 : 6 + 5 * k].reshape(k, 5)[:, 3] > 0.5  # nu[t] of the slot observed
+        expected = (info["user_positions"][:, :2] - uav) / np.asarray(config.area) * active[:, None]
+        offsets = obs_r[6 + 5 * k :].reshape(k, 2)
+        np.testing.assert_allclose(offsets, np.clip(expected, -1, 1), rtol=0, atol=1e-5)
+        assert not offsets[~active].any()  # an inactive user's offset is 0
+        assert active.any() and offsets[active].any()
+        obs_p, *_ = paper.step(action)
+        obs_r, _, _, _, info = relative.step(action)
+    vec = sagin_envs.SAGINVectorEnv(3, **SMALL, observation="relative")
+    assert vec.single_observation_space.shape == (6 + 7 * k,)
+    assert vec.reset(seed=0)[0].shape == (3, 6 + 7 * k)
 
 
 @pytest.mark.parametrize("los", ["ones", "upa"])

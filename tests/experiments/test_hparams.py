@@ -70,6 +70,7 @@ def test_new_fields_change_the_hash_only_when_set():
         {"phase_logits": "constant"},
         {"phase_logits": "constant", "phase_lr_scale": 300.0},
         {"env_kwargs": {**base.env_kwargs, "flight": "cartesian"}},
+        {"env_kwargs": {**base.env_kwargs, "observation": "relative"}},
     ):
         spec = base.replace(**change)
         assert spec.config_hash() not in hashes, change
@@ -102,6 +103,10 @@ def _write(tmp_path, text):
         ("SAGIN-Hotspot-v0:\n  svrpg:\n    local_learning_rate: 0.01\n", "FedPG methods only"),
         ("SAGIN-Hotspot-v0:\n  fedpg-xx:\n    gamma: 0.9\n", "unknown method 'fedpg-xx'"),
         ("SAGIN-Hotspot-v0:\n  fedpg-ap:\n    flight: spherical\n", "flight must be one of polar, cartesian"),
+        (
+            "SAGIN-Hotspot-v0:\n  fedpg-ap:\n    observation: raw\n",
+            "observation must be one of paper, relative",
+        ),
         (
             "SAGIN-Hotspot-v0:\n  fedpg-ap:\n    phase_lr_scale: 0\n",
             "phase_lr_scale must be a number in (0, 10000]",
@@ -151,13 +156,14 @@ def test_beyond_the_paper_options_reach_the_run():
     # flight is the env's, on top of the budget's problem size; the phase vector is the policy's
     entry = {
         "flight": "cartesian",
+        "observation": "relative",
         "credit": "factored-slot",
         "phase_logits": "constant",
         "phase_lr_scale": 300,
     }
     fields = hp.spec_settings(entry, "fedpg-ap", "test")
     spec = RunSpec.from_budget("fedpg-ap", "test", **fields)
-    assert spec.env_kwargs == {**BUDGETS["test"].env_kwargs, "flight": "cartesian"}
+    assert spec.env_kwargs == {**BUDGETS["test"].env_kwargs, "flight": "cartesian", "observation": "relative"}
     assert (spec.credit, spec.phase_logits, spec.phase_lr_scale) == ("factored-slot", "constant", 300.0)
     from sb3_fed.experiments.models import policy_kwargs
 
