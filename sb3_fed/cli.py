@@ -41,7 +41,7 @@ from statistics import fmean
 from typing import Any
 
 from sagin_envs.argtypes import at_least_two, non_negative_int, positive_int
-from sagin_envs.config import FLIGHT_MODELS
+from sagin_envs.config import FLIGHT_MODELS, OBSERVATIONS
 from sb3_fed.common.constants import THRESHOLD_MODES
 from sb3_fed.experiments.backends import BACKENDS
 from sb3_fed.experiments.grid import (
@@ -335,6 +335,7 @@ def _cmd_tune(args: argparse.Namespace) -> int:
         head=None if learner else args.head,
         credit=None if learner else args.credit,
         flight=args.flight,
+        observation=args.observation,
         phase_logits=args.phase_logits,
         seeds=tuple(args.seeds),
         n_trials=args.trials,
@@ -770,10 +771,17 @@ def build_parser() -> argparse.ArgumentParser:
         "v_max (2 f - 1), beyond the paper; docs/envs.md)",
     )
     tune.add_argument(
+        "--observation",
+        choices=OBSERVATIONS,
+        default="paper",
+        help="what the env's state holds: paper (default) or relative (then every active user's offset from "
+        "the UAV, beyond the paper; docs/envs.md)",
+    )
+    tune.add_argument(
         "--baseline",
         metavar="PATH",
-        help="a hyperparameter file whose entry for the method (with the study's head, credit, flight and "
-        "phase logits) a new study tries first, before the shipped defaults; e.g. an earlier study's best.yml",
+        help="a hyperparameter file whose entry for the method (with the study's head, credit, flight, "
+        "observation and phase logits) a new study tries first, before the shipped defaults; e.g. an earlier study's best.yml",
     )
     tune.add_argument(
         "--phase-logits",

@@ -50,7 +50,7 @@ from typing import Any
 
 import numpy as np
 
-from sagin_envs.config import FLIGHT_MODELS
+from sagin_envs.config import FLIGHT_MODELS, OBSERVATIONS
 from sagin_envs.files import atomic_path
 from sb3_fed.common.checks import check_choice, check_float, check_int, check_positive_int
 from sb3_fed.common.constants import PAPER_THRESHOLDS
@@ -88,6 +88,8 @@ class StudyConfig:
         local learners)
     :param flight: the env's flight action, ``"polar"`` (the paper's) or ``"cartesian"`` (beyond the
         paper, ``SystemConfig(flight=...)``); every method
+    :param observation: what the env's state holds, ``"paper"`` or ``"relative"`` (beyond the
+        paper, ``SystemConfig(observation=...)``); every method
     :param phase_logits: ``"state"`` (the paper's network) or ``"constant"`` (one learned phase
         vector, ``FedPolicy(phase_logits=...)``; its step-size multiple ``phase_lr_scale`` is then
         searched); native methods only
@@ -108,6 +110,7 @@ class StudyConfig:
     head: str | None = "sigmoid"
     credit: str | None = "joint"
     flight: str = "polar"
+    observation: str = "paper"
     phase_logits: str = "state"
     seeds: tuple[int, ...] = TUNING_SEEDS
     n_trials: int = 16
@@ -123,6 +126,7 @@ class StudyConfig:
         check_choice("method", self.method, METHODS, "methods")
         budget = get_budget(self.budget)
         check_choice("flight", self.flight, FLIGHT_MODELS, "flight forms")
+        check_choice("observation", self.observation, OBSERVATIONS, "observations")
         check_choice("phase_logits", self.phase_logits, PHASE_LOGITS, "sources")
         if _is_learner(self.method):
             if (
@@ -160,11 +164,13 @@ class StudyConfig:
 
     @property
     def name(self) -> str:
-        """The study's name and folder: ``METHOD[-HEAD-CREDIT][-cartesian][-constant]-BUDGET``."""
+        """The study's name and folder:
+        ``METHOD[-HEAD-CREDIT][-cartesian][-relative][-constant]-BUDGET``."""
         parts = [self.method] + ([self.head, self.credit] if self.head else [])
-        parts += ["cartesian"] * (self.flight == "cartesian") + ["constant"] * (
-            self.phase_logits == "constant"
+        parts += ["cartesian"] * (self.flight == "cartesian") + ["relative"] * (
+            self.observation == "relative"
         )
+        parts += ["constant"] * (self.phase_logits == "constant")
         return "-".join(str(p) for p in [*parts, get_budget(self.budget).name])
 
     @property
@@ -238,7 +244,8 @@ def baseline_params(
 
     The shipped file ``--hparams`` defaults to for the study's credit (``tuned`` or
     ``tuned-factored``), else ``untuned`` (the stored grid's settings), whichever has an entry
-    for the method at the budget with the study's head, credit, flight and phase logits. So the
+    for the method at the budget with the study's head, credit, flight, observation and phase
+    logits. So the
     study answers whether anything beats the shipped defaults on the tuning seeds. ``baseline``,
     a hyperparameter file (``sagin-fed tune --baseline PATH``), is tried before them: e.g. the
     best settings of an earlier study on the same tuning seeds. None for the local learners, or
@@ -248,7 +255,7 @@ def baseline_params(
     :param baseline: a hyperparameter file to look in first, or None
     :return: (the file's name, the params), or None
     :raises ValueError: if ``baseline`` has no entry for the study (method, budget, head, credit,
-        flight and phase logits) or one outside the search space
+        flight, observation and phase logits) or one outside the search space
     """
     if _is_learner(config.method):
         return None
@@ -261,11 +268,12 @@ def baseline_params(
             config.method, config.budget, **hp.spec_settings(entry, config.method, config.budget)
         )
         head = next(key for key, value in hp.HEADS.items() if value == spec.output_activation)
-        flight = spec.env_kwargs.get("flight", "polar")
-        if (head, spec.credit, flight, spec.phase_logits) != (
+        env = (spec.env_kwargs.get("flight", "polar"), spec.env_kwargs.get("observation", "paper"))
+        if (head, spec.credit, *env, spec.phase_logits) != (
             config.head,
             config.credit,
             config.flight,
+            config.observation,
             config.phase_logits,
         ):
             continue
@@ -295,7 +303,8 @@ def baseline_params(
     if baseline is not None:
         raise ValueError(
             f"baseline {baseline} has no {config.method} entry at {hp.env_key(config.budget)} with the study's "
-            f"head={config.head}, credit={config.credit}, flight={config.flight}, phase_logits={config.phase_logits}"
+            f"head={config.head}, credit={config.credit}, flight={config.flight}, observation={config.observation}, "
+            f"phase_logits={config.phase_logits}"
         )
     return None
 
@@ -316,6 +325,8 @@ def file_settings(params: Mapping[str, Any], config: StudyConfig) -> dict[str, A
         values["phase_logits"] = config.phase_logits
     if config.flight != "polar":
         values["flight"] = config.flight
+    if config.observation != "paper":
+        values["observation"] = config.observation
     return hp.check_settings("<trial>", hp.env_key(config.budget), config.method, values)
 
 
@@ -753,7 +764,7 @@ def run_study(
 
 
 #: StudyConfig fields added after the first studies, at the value those studies ran with
-_LATER_STUDY_FIELDS = {"flight": "polar", "phase_logits": "state"}
+_LATER_STUDY_FIELDS = {"flight": "polar", "observation": "paper", "phase_logits": "state"}
 
 
 def _check_study_file(study_dir: Path, config: StudyConfig) -> None:

@@ -23,6 +23,7 @@ from sb3_fed.experiments.tuning import (  # noqa: E402
     StudyConfig,
     baseline_params,
     draw_params,
+    file_settings,
     load_study,
     recover_stale,
     run_study,
@@ -328,3 +329,36 @@ def test_a_given_baseline_file_is_tried_first_and_must_match_the_study(tmp_path)
     path.write_text(hp.dump({hp.env_key("test"): {"fedpg-ap": entry}}))
     with pytest.raises(ValueError, match="outside the search space"):
         baseline_params(config, path)
+
+
+def test_a_study_of_the_relative_observation_names_it_and_carries_it(tmp_path):
+    config = _config(
+        credit="factored-slot", flight="cartesian", observation="relative", phase_logits="constant"
+    )
+    assert config.name == "fedpg-ap-sigmoid-factored-slot-cartesian-relative-constant-test"
+    entry = {"head": "sigmoid", "credit": "factored-slot", "phase_logits": "constant", "phase_lr_scale": 40.0}
+    entry.update(
+        learning_rate=0.004, gamma=0.99, iw_clip=None, adam_eps=1e-5, head_gain=0.05, flight="cartesian"
+    )
+    path = tmp_path / "start.yml"
+    path.write_text(hp.dump({hp.env_key("test"): {"fedpg-ap": entry}}))
+    # the paper's observation in the file is not this study's
+    with pytest.raises(ValueError, match=r"observation=relative"):
+        baseline_params(config, path)
+    path.write_text(hp.dump({hp.env_key("test"): {"fedpg-ap": {**entry, "observation": "relative"}}}))
+    name, params = baseline_params(config, path)
+    assert name == str(path)
+    spec = trial_spec(config, params, "x", 100)
+    assert spec.env_kwargs["observation"] == "relative" and spec.env_kwargs["flight"] == "cartesian"
+    assert file_settings(params, config)["observation"] == "relative"
+    with pytest.raises(ValueError, match="unknown observation 'raw'; valid observations: paper, relative"):
+        _config(observation="raw")
+    from sb3_fed.experiments.tuning import _check_study_file
+
+    study_dir = tmp_path / "old"
+    study_dir.mkdir()
+    old = {k: v for k, v in _config(n_trials=1).to_dict().items() if k != "observation"}
+    (study_dir / "study.json").write_text(json.dumps({"config": old}))
+    _check_study_file(study_dir, _config(n_trials=1))  # a study begun before the option ran "paper"
+    with pytest.raises(ValueError, match="observation differ"):
+        _check_study_file(study_dir, _config(n_trials=1, observation="relative"))
