@@ -1,8 +1,10 @@
-"""What FedPG-BR's filter keeps on the SAGIN federation: a measurement, not package code.
+"""What a selecting rule (FedPG-BR's filter, Multi-Krum) keeps on the SAGIN federation: a
+measurement, not package code.
 
 Retrains a stored run of ``sagin-fed run byzantine`` (its ``config.json``) for its first epochs and
-records, at every aggregation, the filter's round (R1 / R2), the nodes it keeps, its thresholds and
-the norms and distances of the gradients it was sent. The faulty nodes are the run's own.
+records, at every aggregation, the nodes the rule keeps, the norms and distances of the gradients
+it was sent and, for FedPG-BR's filter, its round (R1 / R2) and thresholds. The faulty nodes are
+the run's own.
 
     python results/byzantine_filter/filter_kept.py \
         results/paper/byzantine/sagin-sign_flip-fedpg_br_seed2/config.json --epochs 25 \
@@ -21,15 +23,18 @@ import numpy as np
 import torch as th
 
 from sb3_fed import FedCallback
+from sb3_fed.aggregation import AggregationStrategy
 from sb3_fed.experiments.grid import RunSpec
 from sb3_fed.experiments.models import build_model
-from sb3_fed.fedpg_br_filter import FedPGBRFilter
+
+#: the rules that record which nodes they keep (``rule.selected``)
+SELECTING = ("fedpg_br", "multi_krum", "krum")
 
 
 class FilterRecorder(FedCallback):
-    """Records the filter's decision at every aggregation (Alg. 1 line 13)."""
+    """Records the rule's decision at every aggregation (Alg. 1 line 13)."""
 
-    def __init__(self, rule: FedPGBRFilter) -> None:
+    def __init__(self, rule: AggregationStrategy) -> None:
         super().__init__()
         self.rule = rule
         self.rows: list[dict] = []
@@ -40,9 +45,9 @@ class FilterRecorder(FedCallback):
         self.rows.append(
             {
                 "epoch": int(data.epoch),
-                "round": self.rule.last_rule,
+                "round": getattr(self.rule, "last_rule", "-"),
                 "kept": np.asarray(self.rule.selected, dtype=bool).tolist(),
-                "thresholds": [float(x) for x in self.rule.last_thresholds],
+                "thresholds": [float(x) for x in getattr(self.rule, "last_thresholds", (np.nan, np.nan))],
                 "norms": points.norm(dim=1).tolist(),
                 "distances": distances.tolist(),
             }
@@ -51,13 +56,17 @@ class FilterRecorder(FedCallback):
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("config", help="a byzantine run's config.json (aggregation fedpg_br)")
+    parser.add_argument(
+        "config", help=f"a byzantine run's config.json (aggregation one of {', '.join(SELECTING)})"
+    )
     parser.add_argument("--epochs", type=int, default=25, help="epochs to retrain (default 25)")
     parser.add_argument("--json", help="write every epoch's record here")
     args = parser.parse_args()
     spec = RunSpec.from_dict(json.loads(Path(args.config).read_text())["spec"])
-    if spec.aggregation != "fedpg_br":
-        parser.error(f"the run aggregates with {spec.aggregation!r}, not fedpg_br")
+    if spec.aggregation not in SELECTING:
+        parser.error(
+            f"the run aggregates with {spec.aggregation!r}, which keeps no nodes; use one of {SELECTING}"
+        )
     model = build_model(spec)
     recorder = FilterRecorder(model.aggregation_strategy)
     per_epoch = spec.n_hotspots * sum(spec.local_batch) / 2 + 2 * spec.master_batch  # about, for the budget
