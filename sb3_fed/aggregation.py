@@ -13,6 +13,7 @@ name                   class                                        tolerates f 
 ``"krum"``             :class:`Krum`                                N >= 2f + 3
 ``"multi_krum"``       :class:`MultiKrum`                           N >= 2f + 3
 ``"fedpg_br"``         :class:`FedPGBRFilter` (FedPG-BR, Alg. 1)    f <= alpha N, alpha < 1/2
+``"centered_clip"``    :class:`CenteredClipping` (auto radius)      f < N / 2
 =====================  ===========================================  ==============================
 
 A name gives the rule with its default parameters; pass an instance for others
@@ -26,11 +27,19 @@ from typing import Any
 
 from sb3_fed.aggregation_base import AggregationStrategy, MeanAggregation
 from sb3_fed.fedpg_br_filter import FedPGBRFilter
-from sb3_fed.robust_aggregation import CoordinateMedian, GeometricMedian, Krum, MultiKrum, TrimmedMean
+from sb3_fed.robust_aggregation import (
+    CenteredClipping,
+    CoordinateMedian,
+    GeometricMedian,
+    Krum,
+    MultiKrum,
+    TrimmedMean,
+)
 
 __all__ = [
     "AGGREGATIONS",
     "AggregationStrategy",
+    "CenteredClipping",
     "CoordinateMedian",
     "FedPGBRFilter",
     "GeometricMedian",
@@ -49,6 +58,7 @@ _REGISTRY: dict[str, type[AggregationStrategy]] = {
     "krum": Krum,
     "multi_krum": MultiKrum,
     "fedpg_br": FedPGBRFilter,
+    "centered_clip": CenteredClipping,
 }
 
 AGGREGATIONS = tuple(_REGISTRY)

@@ -10,6 +10,9 @@ that may be anything) among N, as stated by :meth:`~sb3_fed.aggregation.Aggregat
   et al., 2022), f < N / 2.
 - :class:`Krum` and :class:`MultiKrum` (Blanchard et al., 2017): the gradient(s) closest to
   their N - f - 2 nearest neighbours, N >= 2f + 3.
+- :class:`CenteredClipping` (Karimireddy et al., 2021): the mean of the gradients, each clipped to
+  a radius around a robust centre, f < N / 2; it bounds every node's pull instead of choosing
+  nodes, so honest nodes that differ (heterogeneous hotspots) keep their weight.
 
 FedPG-BR's filter is in :mod:`sb3_fed.fedpg_br_filter`. See ``docs/modules/byzantine.md``.
 """
@@ -239,3 +242,65 @@ class Krum(MultiKrum):
 
     def __repr__(self) -> str:
         return f"Krum(n_byzantine={self.n_byzantine!r})"
+
+
+class CenteredClipping(AggregationStrategy):
+    """
+    Centered clipping (Karimireddy, He and Jaggi, 2021, "Learning from history for Byzantine robust
+    optimization", ICML, https://arxiv.org/abs/2012.10333), iterated ``n_iter`` times:
+
+    v_{l+1} = v_l + (1/N) sum_n (mu_n - v_l) min(1, tau / ||mu_n - v_l||),
+
+    from v_0 = the coordinate-wise median. The paper starts from the previous round's aggregate,
+    with momentum on the workers; FedPG's nodes send plain gradients at a new theta every epoch, so
+    the centre is the round's own robust one. Each node moves v by at most tau / N per iteration,
+    however far it lies: a Byzantine node biases the result no more than an honest node at distance
+    tau does, and honest nodes far from the others are clipped, not dropped. With tau = inf one
+    iteration is the mean. Tolerates f < N / 2 (the median start). Cost O(N D) per iteration.
+
+    :param tau: The clipping radius (> 0; inf gives the mean), or ``"auto"``: ``tau_scale`` times the median over the
+        nodes of ||mu_n - v_0||, the typical distance from the centre while f < N / 2 (our
+        addition: the gradients' scale changes over a run and between tasks).
+    :param n_iter: L, the clipping iterations (the paper uses 1-3).
+    :param tau_scale: The multiple of the typical distance with ``tau="auto"``.
+    """
+
+    name = "centered_clip"
+
+    def __init__(self, tau: float | str = "auto", n_iter: int = 3, tau_scale: float = 1.0):
+        super().__init__()
+        if tau != "auto":
+            number = not isinstance(tau, bool) and isinstance(tau, int | float | np.integer | np.floating)
+            if not number or not float(tau) > 0:  # inf is allowed (the mean), NaN is not
+                raise ValueError(f"tau must be a number > 0 (inf: the mean) or 'auto', got {tau!r}")
+            tau = float(tau)
+        self.tau = tau
+        self.n_iter = check_int(n_iter, "n_iter", 1)
+        self.tau_scale = check_positive(tau_scale, "tau_scale")
+        self.last_tau = float("nan")
+        self.clipped: np.ndarray | None = None
+
+    def max_faulty(self, n_nodes: int) -> int | None:
+        return (n_nodes - 1) // 2
+
+    def __call__(self, gradients: th.Tensor) -> th.Tensor:
+        check_gradients(gradients, self.name)
+        self.selected = None
+        points = gradients.detach().double()
+        v = CoordinateMedian()(points)
+        if self.tau == "auto":
+            tau = self.tau_scale * float((points - v).norm(dim=1).median())
+        else:
+            tau = float(self.tau)
+        self.last_tau = tau
+        for _ in range(self.n_iter):
+            offsets = points - v
+            norms = offsets.norm(dim=1)
+            # a node at the centre (norm 0) has nothing to clip
+            scale = (tau / norms.clamp_min(1e-300)).clamp(max=1.0) if tau > 0 else th.zeros_like(norms)
+            v = v + (offsets * scale[:, None]).mean(dim=0)
+        self.clipped = (scale < 1.0).cpu().numpy()
+        return v.to(gradients.dtype)
+
+    def __repr__(self) -> str:
+        return f"CenteredClipping(tau={self.tau!r}, n_iter={self.n_iter}, tau_scale={self.tau_scale})"

@@ -125,7 +125,16 @@ CREDITS = ("joint", "factored", "factored-slot")
 ENV_IDS = ("sagin", "CartPole-v1")
 CARTPOLE = "CartPole-v1"
 #: names of :func:`sb3_fed.aggregation.make_aggregation` (listed here, so that the grid imports no torch)
-AGGREGATION_NAMES = ("mean", "median", "trimmed_mean", "geometric_median", "krum", "multi_krum", "fedpg_br")
+AGGREGATION_NAMES = (
+    "mean",
+    "median",
+    "trimmed_mean",
+    "geometric_median",
+    "krum",
+    "multi_krum",
+    "fedpg_br",
+    "centered_clip",
+)
 #: names of :data:`sb3_fed.faults.FAULTS`
 FAULT_NAMES = ("random_noise", "random_action", "sign_flip", "fedpg_attack", "little_is_enough", "crash")
 #: FedPG-BR's CartPole setting (Fan et al., NeurIPS 2021, Sec. 5 and its ``options.py``): 10 agents,

@@ -11,7 +11,7 @@ shared with other jobs; greedy return after the budget, evaluation seed 12345):
 - no faults, 300 traces per node (``NO_FAULT_MEASURED``): 200.5 (median) to 288.9 (krum); the
   untrained policy scores 9-30 (random pushes end an episode in about 9-25 steps);
 - 3 of 10 sign flipping (-2.5 mu_n), 500 traces per node: the mean 9.5 (the policy that always
-  pushes one way), ``fedpg_br`` 343.5. 40-85 s per run.
+  pushes one way), ``fedpg_br`` 343.5, ``centered_clip`` 452.6. 40-85 s per run.
 
 Tolerances: the thresholds sit at half the lowest measured value (100 of 200.5, 200 of 343.5) and
 at 3 times a collapsed policy's return (30), so a rule that stops learning fails, while float
@@ -30,7 +30,15 @@ from sb3_fed.experiments.training import greedy_return
 pytestmark = pytest.mark.slow
 
 N_NODES = 10
-ROBUST_RULES = ("fedpg_br", "multi_krum", "krum", "median", "trimmed_mean", "geometric_median")
+ROBUST_RULES = (
+    "fedpg_br",
+    "multi_krum",
+    "krum",
+    "median",
+    "trimmed_mean",
+    "geometric_median",
+    "centered_clip",
+)
 #: greedy return after 300 traces per node, no faults, seed 0 (measured, see the module docstring)
 NO_FAULT_MEASURED = {
     "fedpg_br": 217.6,
@@ -39,11 +47,12 @@ NO_FAULT_MEASURED = {
     "median": 200.5,
     "trimmed_mean": 222.0,
     "geometric_median": 221.8,
+    "centered_clip": 221.8,
 }
 #: what "learns" means at 300 traces per node: the untrained policy scores 9-30
 NO_FAULT_THRESHOLD = 100.0
 #: greedy return after 500 traces per node, 3 of 10 sign flipping, seed 0
-SIGN_FLIP_MEASURED = {"mean": 9.5, "fedpg_br": 343.5}
+SIGN_FLIP_MEASURED = {"mean": 9.5, "fedpg_br": 343.5, "centered_clip": 452.6}
 SIGN_FLIP_PASS = 200.0
 SIGN_FLIP_FAIL = 30.0
 
@@ -86,3 +95,9 @@ def test_sign_flipping_breaks_the_mean_not_fedpg_br():
     robust = _train(_cartpole("fedpg_br", flips), 500)
     assert mean <= SIGN_FLIP_FAIL, f"mean: greedy return {mean:.1f} with 3 of 10 sign flipping"
     assert robust >= SIGN_FLIP_PASS, f"fedpg_br: greedy return {robust:.1f} with 3 of 10 sign flipping"
+
+
+def test_centered_clipping_learns_under_sign_flipping():
+    flips = {node: "sign_flip" for node in (0, 1, 2)}
+    clipped = _train(_cartpole("centered_clip", flips), 500)
+    assert clipped >= SIGN_FLIP_PASS, f"centered_clip: greedy return {clipped:.1f} with 3 of 10 sign flipping"

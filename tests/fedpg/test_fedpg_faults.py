@@ -61,7 +61,15 @@ def test_a_crashed_node_sends_nothing_and_keeps_its_partition():
 
 
 def test_random_action_nodes_act_at_random_and_robust_rules_run():
-    for rule in ("median", "trimmed_mean", "geometric_median", "krum", "multi_krum", "fedpg_br"):
+    for rule in (
+        "median",
+        "trimmed_mean",
+        "geometric_median",
+        "krum",
+        "multi_krum",
+        "fedpg_br",
+        "centered_clip",
+    ):
         model = _model(faults={0: "random_action"}, aggregation=rule)
         model.learn(total_traces=20)
         assert all(th.isfinite(p).all() for p in model.policy.parameters()), rule

@@ -10,6 +10,7 @@ import torch as th
 from sb3_fed.aggregation import (
     AGGREGATIONS,
     AggregationStrategy,
+    CenteredClipping,
     CoordinateMedian,
     FedPGBRFilter,
     GeometricMedian,
@@ -165,7 +166,46 @@ def test_fedpg_br_keeps_every_honest_gradient_without_attackers():
     assert th.allclose(out, gradients.mean(dim=0))
 
 
-@pytest.mark.parametrize("name", ["median", "trimmed_mean", "geometric_median", "multi_krum", "fedpg_br"])
+def test_centered_clipping_hand_computed():
+    points = th.tensor([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0], [10.0, 10.0]], dtype=th.float64)
+    # v0 = coordinate median (0.5, 0.5); offsets (-.5, -.5), (.5, -.5), (-.5, .5) kept (norm 0.707 <= 1),
+    # (9.5, 9.5) clipped to length 1: (0.7071, 0.7071); v1 = v0 + their mean
+    rule = CenteredClipping(tau=1.0, n_iter=1)
+    shift = (-0.5 + 1.0 / np.sqrt(2.0)) / 4.0
+    np.testing.assert_allclose(rule(points).numpy(), [0.5 + shift, 0.5 + shift], rtol=0, atol=1e-12)
+    assert rule.clipped.tolist() == [False, False, False, True] and rule.last_tau == 1.0
+    # auto: tau = median of the distances from v0, (0.707, 0.707, 0.707, 13.4) -> 0.707; nothing honest clipped
+    auto = CenteredClipping(n_iter=1)
+    auto(points)
+    assert auto.last_tau == pytest.approx(np.sqrt(0.5), rel=1e-12)
+    assert auto.clipped.tolist() == [False, False, False, True]
+    # an infinite radius clips nothing: one iteration is the mean
+    assert th.allclose(CenteredClipping(tau=float("inf"), n_iter=1)(POINTS), POINTS.mean(dim=0))
+    assert CenteredClipping().max_faulty(5) == 2 and CenteredClipping().max_faulty(10) == 4
+
+
+def test_centered_clipping_bounds_a_node_pull_whatever_it_sends():
+    generator = th.Generator().manual_seed(4)
+    honest = th.ones(4, 30, dtype=th.float64) + 0.3 * th.randn(4, 30, generator=generator, dtype=th.float64)
+    rule = CenteredClipping(tau=0.5, n_iter=3)
+    results = [rule(th.cat([th.full((1, 30), far, dtype=th.float64), honest])) for far in (-1e2, -1e4, -1e6)]
+    # each iteration moves v by at most tau / N for the outlier, whatever its distance: the result
+    # does not grow with it (the three differ only through the outlier's direction, by < 1e-3)
+    assert max(float((r - results[0]).norm()) for r in results) < 1e-3
+    # and it stays near the honest mean, closer than the honest gradients are to each other (about 2.3)
+    spread = float(th.cdist(honest, honest).sum() / (4 * 3))
+    assert float((results[-1] - honest.mean(dim=0)).norm()) < 0.5 * spread
+    assert (
+        float(
+            (MeanAggregation()(th.cat([th.full((1, 30), -1e6, dtype=th.float64), honest])) - 1.0).abs().min()
+        )
+        > 1e4
+    )
+
+
+@pytest.mark.parametrize(
+    "name", ["median", "trimmed_mean", "geometric_median", "multi_krum", "fedpg_br", "centered_clip"]
+)
 def test_every_robust_rule_resists_planted_outliers(name):
     generator = th.Generator().manual_seed(2)
     honest = th.ones(7, 50) + 0.1 * th.randn(7, 50, generator=generator)
@@ -187,6 +227,7 @@ def test_make_aggregation_names_and_parameters():
         "krum",
         "multi_krum",
         "fedpg_br",
+        "centered_clip",
     )
     for name in AGGREGATIONS:
         rule = make_aggregation(name)
@@ -218,6 +259,11 @@ def test_make_aggregation_names_and_parameters():
             lambda: MultiKrum(n_byzantine=3, n_selected=8).setup(10),
             r"n_selected must be in \[1, N - f\] = \[1, 7\]",
         ),
+        (lambda: CenteredClipping(tau=0.0), r"tau must be a number > 0 \(inf: the mean\) or 'auto', got 0.0"),
+        (lambda: CenteredClipping(tau=float("nan")), "tau must be a number > 0"),
+        (lambda: CenteredClipping(tau="median"), r"tau must be a number > 0 \(inf: the mean\) or 'auto'"),
+        (lambda: CenteredClipping(n_iter=0), r"n_iter must be an integer in \[1, inf\]"),
+        (lambda: CenteredClipping(tau_scale=-1.0), "tau_scale must be a finite number > 0"),
         (lambda: FedPGBRFilter(sigma=0.0), "sigma must be a finite number > 0"),
         (lambda: FedPGBRFilter(sigma="paper"), "sigma must be a finite number > 0"),
         (lambda: FedPGBRFilter(delta=1.0), r"delta must be in \(0, 1\)"),
