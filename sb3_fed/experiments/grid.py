@@ -960,14 +960,16 @@ BYZANTINE_CARTPOLE_RULES = (
     "median",
     "trimmed_mean",
     "geometric_median",
+    "centered_clip",
 )
 #: the attacks of its SAGIN part, 1 faulty node: FedPG-BR's attack is replaced by "a little is
 #: enough", since with a single colluder FedPG-BR's attack (m + 1.5 d_max r over the colluders' own
 #: gradients, d_max = 0) sends the node's true gradient
 BYZANTINE_SAGIN_ATTACKS = ("sign_flip", "random_noise", "random_action", "little_is_enough")
 #: the rules of its SAGIN part: the mean and the two rules that reached 450 in the CartPole pilot,
-#: with the coordinate-wise median as the cheap baseline
-BYZANTINE_SAGIN_RULES = ("mean", "fedpg_br", "multi_krum", "median")
+#: with the coordinate-wise median as the cheap baseline; centered clipping was added once the first
+#: sign-flip runs showed the selecting rules keep the attacker (its hotspots' honest gradients differ)
+BYZANTINE_SAGIN_RULES = ("mean", "fedpg_br", "multi_krum", "median", "centered_clip")
 #: the faulty nodes: 3 of FedPG-BR's 10 agents (nodes 0-2, the pilot's), 1 of the SAGIN hotspots (node 0)
 BYZANTINE_CARTPOLE_NODES = (0, 1, 2)
 BYZANTINE_SAGIN_NODES = (0,)

@@ -93,14 +93,15 @@ def test_bad_byzantine_settings_are_refused(changes, match):
 
 def test_the_grid_is_fedpg_br_setting_and_the_sagin_one():
     experiment = EXPERIMENTS["byzantine"]
-    assert len(experiment.groups) == 5 * 7 + 5 * 4
+    assert len(experiment.groups) == 5 * 8 + 5 * 5
     specs = {s.run_id: s for s in experiment.runs("paper")}
     cart = specs["cartpole-sign_flip-fedpg_br_seed0"]
     assert cart.env_id == CARTPOLE and cart.n_hotspots == 10 and cart.net_arch == (16, 16)
     assert cart.local_batch == (12, 20) and cart.master_batch == 4 and cart.gamma == 0.999
     assert cart.learning_rate == 1e-3 and cart.total_traces == 1000 * 11 and cart.method == "fedpg-np"
     assert cart.faults == ((0, "sign_flip"), (1, "sign_flip"), (2, "sign_flip"))
-    assert sum(s.env_id == CARTPOLE for s in specs.values()) == 35 * BUDGETS["paper"].cartpole_seeds
+    assert sum(s.env_id == CARTPOLE for s in specs.values()) == 40 * BUDGETS["paper"].cartpole_seeds
+    assert specs["sagin-sign_flip-centered_clip_seed4"].aggregation == "centered_clip"
     sagin = specs["sagin-little_is_enough-multi_krum_seed4"]
     assert sagin.n_hotspots == 5 and sagin.faults == ((0, "little_is_enough"),) and sagin.method == "fedpg-ap"
     assert sagin.net_arch == BUDGETS["paper"].net_arch and sagin.greedy_eval_every == 0
