@@ -427,7 +427,7 @@ def fig_byzantine_cartpole(results: str | os.PathLike, threshold_mode: str | Non
 def fig_byzantine_sagin(results: str | os.PathLike, threshold_mode: str | None = None) -> Figure:
     """The SAGIN federation with 1 of 5 nodes faulty: the honest nodes' total reward vs traces,
     mean +- std over seeds, one panel per attack, one curve per rule, the attack-free mean rule
-    dashed in every panel.
+    on the same honest nodes dashed in every panel.
 
     :param results: the results folder
     :param threshold_mode: which variant of the experiment (None: its own)
@@ -440,7 +440,10 @@ def fig_byzantine_sagin(results: str | os.PathLike, threshold_mode: str | None =
     fig, axes = _panels(len(attacks))
     for ax, attack in zip(axes, attacks):
         if reference:
-            grid, mean, _ = curve_mean_std([honest_reward(r) for r in reference], "honest_reward")
+            first = next((runs[0] for _, runs in table[attack].values() if runs), None)
+            faulty = {node for node, _ in first.spec.faults} if first is not None else None
+            free = [honest_reward(r, faulty) for r in reference]
+            grid, mean, _ = curve_mean_std(free, "honest_reward")
             ax.plot(grid, mean, color="black", linestyle="--", linewidth=1, label="mean, no attack")
         for rule, (group, runs) in table[attack].items():
             if not runs:

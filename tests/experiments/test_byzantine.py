@@ -206,6 +206,11 @@ def test_the_sagin_figure_and_summary(results):
     rows_csv = _rows(run.run_dir / "metrics.csv")
     expected = np.mean([[float(r[f"total_reward_node_{n}"]) for n in range(1, 5)] for r in rows_csv], axis=1)
     np.testing.assert_allclose(honest_reward(run).metrics["honest_reward"], expected, rtol=1e-12)
+    # the dashed reference is the attack-free mean rule on the panel's honest nodes (node 0 left out)
+    dashed = next(line for line in fig.axes[0].get_lines() if line.get_label() == "mean, no attack")
+    free_runs = load_runs(results, "byzantine")["sagin-none-mean"]
+    _, free_mean, _ = curve_mean_std([honest_reward(r, faulty={0}) for r in free_runs], "honest_reward")
+    np.testing.assert_allclose(dashed.get_ydata(), free_mean, rtol=1e-12)
     # the share compares like for like: the attack-free mean runs scored on the same honest nodes
     window = json.loads((results / "byzantine" / "experiment.json").read_text())["final_traces"]
     free = load_runs(results, "byzantine")["sagin-none-mean"][0]
