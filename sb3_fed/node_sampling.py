@@ -65,30 +65,45 @@ def node_generators(torch_seeds: Sequence[int], device: th.device | str = "cpu")
 
 
 def _hybrid_sample(
-    dist: HybridDistribution, head: th.Tensor, generators: Sequence[th.Generator], active: Sequence[int]
+    dist: HybridDistribution,
+    head: th.Tensor,
+    generators: Sequence[th.Generator],
+    active: Sequence[int],
+    constant_logits: bool = False,
 ) -> tuple[th.Tensor, th.Tensor]:
     # As HybridDistribution.sample: the Betas through Dirichlet([alpha, beta]) (what torch's Beta
     # does), then one uniform per element inverted on the cdf; per node, flight before phases.
     # The log-likelihood reuses the sampling's log-softmax (the same values log_prob computes).
+    # With constant_logits every row holds the same phase logits (a head constant): the softmax and
+    # the cdf are computed on one row, which gives the very same values and draws.
     flight_dim, n_elements, n_levels = dist.flight_dim, dist.n_elements, dist.n_levels
     n_nodes, n_rows = head.shape[:2]
     beta_params, logits = th.split(head, [2 * flight_dim, n_elements * n_levels], dim=-1)
     x_alpha, x_beta = th.split(beta_params, flight_dim, dim=-1)
     concentration = th.stack([1.0 + F.softplus(x_alpha), 1.0 + F.softplus(x_beta)], dim=-1)
     logits = logits.reshape(n_nodes, n_rows, n_elements, n_levels)
+    if constant_logits:
+        logits = logits[:, :1]
     if dist.output_activation == "sigmoid":
         logits = th.sigmoid(logits)
     level_log_probs = th.log_softmax(logits, dim=-1)
     cdf = level_log_probs.exp().cumsum(dim=-1)
     flight = th.zeros((n_nodes, n_rows, flight_dim), dtype=head.dtype, device=head.device)
-    u = th.zeros((*cdf.shape[:-1], 1), dtype=cdf.dtype, device=cdf.device)
+    u = th.zeros((n_nodes, n_rows, n_elements, 1), dtype=cdf.dtype, device=cdf.device)
     for node in active:
         gen = generators[node]
         flight[node] = th._sample_dirichlet(concentration[node], generator=gen)[..., 0]
         u[node] = th.rand((n_rows, n_elements, 1), dtype=cdf.dtype, device=cdf.device, generator=gen)
     eps = dist.flight_dist.epsilon
     flight = flight.clamp(eps, 1.0 - eps)
-    ris = th.searchsorted(cdf, u * cdf[..., -1:], right=True).clamp_max(n_levels - 1)
+    if constant_logits:
+        # one sorted cdf per element, every row's uniform searched in it: (N, M, C) and (N, M, B)
+        values = (u * cdf[..., -1:]).squeeze(-1).transpose(1, 2).contiguous()
+        ris = th.searchsorted(cdf[:, 0], values, right=True).transpose(1, 2).unsqueeze(-1)
+        ris = ris.clamp_max(n_levels - 1)
+        level_log_probs = level_log_probs.expand(n_nodes, n_rows, n_elements, n_levels)
+    else:
+        ris = th.searchsorted(cdf, u * cdf[..., -1:], right=True).clamp_max(n_levels - 1)
     flight_log_probs = dist.flight_dist.proba_distribution(beta_params.reshape(-1, 2 * flight_dim)).log_prob(
         flight.reshape(-1, flight_dim)
     )
@@ -113,6 +128,7 @@ def sample_actions(
     generators: Sequence[th.Generator],
     active: Sequence[int] | None = None,
     extras: dict[str, th.Tensor] | None = None,
+    constant_logits: bool = False,
 ) -> tuple[th.Tensor, th.Tensor]:
     """
     Sample one action per row of every node, node n from ``generators[n]``, and its log-likelihood.
@@ -128,6 +144,9 @@ def sample_actions(
     :param generators: One generator per node.
     :param active: The nodes to sample (default: all); the others' rows get zeros and draw nothing.
     :param extras: Stacked extra parameters (``{"log_std": (N, d)}`` for the Gaussian).
+    :param constant_logits: The hybrid action's phase logits are the same in every row (the head
+        constant of ``FedPolicy(phase_logits="constant")``): its softmax is computed once per node.
+        The draws are the same as without it.
     :return: Actions (N, B, action_dim...) in the policy's flat representation (int64 for the
         categorical ones, float otherwise), and their log-likelihoods (N, B) (zero on inactive
         nodes' rows), detached.
@@ -138,7 +157,7 @@ def sample_actions(
     active = list(range(n_nodes) if active is None else active)
     with th.no_grad():
         if isinstance(action_dist, HybridDistribution):
-            return _hybrid_sample(action_dist, head_out, generators, active)
+            return _hybrid_sample(action_dist, head_out, generators, active, constant_logits)
         if isinstance(action_dist, CategoricalDistribution):
             out = head_out.new_zeros((n_nodes, n_rows), dtype=th.long)
             for node in active:
@@ -246,7 +265,9 @@ def sample_nodes(
             buffers = _grow(buffers, stacked, 2 * buffers.n_rows)
         step = buffers.rows(t * n_envs, (t + 1) * n_envs)
         head = stacked.forward_into(th.stack(obs), step)
-        actions, log_probs = sample_actions(stacked.action_dist, head, generators, active, stacked.extras)
+        actions, log_probs = sample_actions(
+            stacked.action_dist, head, generators, active, stacked.extras, "phase_logits" in stacked.constants
+        )
         if not isinstance(stacked.action_dist, HybridDistribution):
             actions = actions.reshape(n_nodes, n_envs, *stacked.action_space.shape)
         t += 1

@@ -132,3 +132,27 @@ def test_fedpg_trains_the_vector_at_its_step_and_save_load_continues_exactly():
     loaded.learn(total_traces=16, reset_num_timesteps=False)
     for x, y in zip(model.policy.parameters(), loaded.policy.parameters()):
         np.testing.assert_array_equal(x.detach().numpy(), y.detach().numpy())
+
+
+@pytest.mark.parametrize("activation", [None, "sigmoid"])
+def test_sampling_computes_the_constant_phases_once_and_draws_the_same(activation):
+    from sb3_fed.node_sampling import node_generators, sample_actions
+    from sb3_fed.stacked import StackedMLP
+
+    kwargs = {} if activation is None else {"output_activation": activation}
+    policies = [_policy(**kwargs) for _ in range(3)]
+    with th.no_grad():
+        for n, policy in enumerate(policies):  # different, non-uniform vectors per node
+            policy.phase_logits.copy_(th.randn(M * C, generator=th.Generator().manual_seed(10 + n)))
+    stacked = StackedMLP(policies)
+    assert "phase_logits" in stacked.constants
+    obs = th.rand(3, 64, 5, generator=th.Generator().manual_seed(2))
+    head = stacked.forward_into(obs, stacked.allocate(64))
+    draws = []
+    for constant in (False, True):
+        generators = node_generators([5, 6, 7])
+        draws.append(sample_actions(stacked.action_dist, head, generators, [0, 2], constant_logits=constant))
+    # bit for bit: the shortcut changes the cost, not one draw nor one log-likelihood
+    assert th.equal(draws[0][0], draws[1][0]) and th.equal(draws[0][1], draws[1][1])
+    assert draws[0][0][1].abs().sum() == 0  # node 1 inactive
+    assert len(set(draws[0][0][0, :, 2:].flatten().tolist())) == C  # every level drawn somewhere
