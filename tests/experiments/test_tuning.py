@@ -225,7 +225,7 @@ def test_resumes_after_the_process_is_killed(tmp_path):
             "--out", str(tmp_path),
         ]  # fmt: skip
 
-    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONUNBUFFERED": "1"}  # its log, line by line
     config = _config(n_trials=3)
     # far more trials than it can finish before the kill: a test-budget trial takes about a second
     log = open(tmp_path / "tune.log", "wb")  # a file, not a pipe that could fill and stall it
@@ -235,7 +235,9 @@ def test_resumes_after_the_process_is_killed(tmp_path):
     try:
         deadline = time.monotonic() + 600  # generous: a loaded 2-core machine runs two slow tests at once
         while time.monotonic() < deadline and process.poll() is None:
-            if (study_dir / "study.db").exists():
+            # touch the database only once the command has made it: optuna creates its tables on
+            # connecting, and two processes creating them at once fail ("table studies already exists")
+            if b"trials done;" in (tmp_path / "tune.log").read_bytes():
                 try:
                     trials = load_study(config, study_dir).get_trials(deepcopy=False)
                 except Exception:  # the other process is still creating the database's tables
