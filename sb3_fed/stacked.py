@@ -461,7 +461,7 @@ class StackedMLP:
         """
         closed_form = getattr(loss_fn, "head_gradient", None)
         if closed_form is not None and not self.extras:
-            found_closed = closed_form(activations.head_out)
+            found_closed = closed_form(activations.head_out, constant_logits="phase_logits" in self.constants)
             if found_closed is not None:
                 losses, grad_head = found_closed
                 flat = self._flat(self.backward(activations, grad_head), {}, self._constant_grads(grad_head))
@@ -673,13 +673,15 @@ class _GPOMDPLoss:
         log_probs = _grid_log_probs(self.action_dist, head_out, self.actions, extras)
         return gpomdp_surrogate(log_probs, self.weights, self.mask).mean(dim=-1)
 
-    def head_gradient(self, head_out: th.Tensor) -> tuple[th.Tensor, th.Tensor] | None:
+    def head_gradient(
+        self, head_out: th.Tensor, constant_logits: bool = False
+    ) -> tuple[th.Tensor, th.Tensor] | None:
         if not isinstance(self.action_dist, HybridDistribution):
             return None
         n_traces = self.mask.shape[1]
         # d loss / d log pi of every step: -A[t] / B on valid steps (gpomdp_surrogate, mean over B)
         coef = th.where(self.mask, -self.weights / n_traces, th.zeros_like(self.weights))
-        return hybrid_head_gradient(self.action_dist, head_out, self.actions, lambda _: coef)
+        return hybrid_head_gradient(self.action_dist, head_out, self.actions, lambda _: coef, constant_logits)
 
 
 def factored_loss_fn(
@@ -720,8 +722,12 @@ class _FactoredGPOMDPLoss:
             th.where(self.mask, -self.weights[:, k] / n_traces, zero) for k in range(2)
         )
 
-    def head_gradient(self, head_out: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
-        return hybrid_head_gradient(self.action_dist, head_out, self.actions, self._coefficients)
+    def head_gradient(
+        self, head_out: th.Tensor, constant_logits: bool = False
+    ) -> tuple[th.Tensor, th.Tensor]:
+        return hybrid_head_gradient(
+            self.action_dist, head_out, self.actions, self._coefficients, constant_logits
+        )
 
     def __call__(self, head_out: th.Tensor, extras: dict[str, th.Tensor]) -> th.Tensor:
         n, b, t = self.mask.shape
@@ -737,6 +743,7 @@ def hybrid_head_gradient(
     head_out: th.Tensor,
     actions: th.Tensor,
     coefficients: Callable[[th.Tensor], th.Tensor | tuple[th.Tensor, th.Tensor]],
+    constant_logits: bool = False,
 ) -> tuple[th.Tensor, th.Tensor]:
     """
     Losses sum_{i,t} c[i, t] log pi(a[i, t] | s[i, t]) per node and their gradient w.r.t. the head, in closed form.
@@ -753,6 +760,9 @@ def hybrid_head_gradient(
     :param coefficients: ``log_probs (N, B, T) -> c (N, B, T)`` (zero on padding), or a pair
         ``(c_flight, c_ris)`` of such tensors: one coefficient per action component (the factored
         credit of :mod:`sb3_fed.credit`).
+    :param constant_logits: The phase logits are the same in every row (a head constant, as with
+        ``FedPolicy(phase_logits="constant")``): their sigmoid, log-softmax and softmax are computed
+        on one row per node. The result is the same, bit for bit.
     :return: Losses (N,) and d losses / d head_out (N, n, P).
     """
     n_nodes, n_rows, _ = head_out.shape
@@ -769,11 +779,14 @@ def hybrid_head_gradient(
             .reshape(n_nodes, n_rows)
         )
     logits = head[..., 2 * flight_dim :].reshape(n_nodes, n_rows, n_elements, n_levels)
+    if constant_logits:
+        logits = logits[:, :1]
     if dist.output_activation == "sigmoid":
         logits = th.sigmoid(logits)
     level_log_probs = th.log_softmax(logits, dim=-1)
     index = ris.long().unsqueeze(-1)
-    ris_log_probs = level_log_probs.gather(-1, index).squeeze(-1).sum(dim=-1)
+    grid_shape = (n_nodes, n_rows, n_elements, n_levels)
+    ris_log_probs = level_log_probs.expand(grid_shape).gather(-1, index).squeeze(-1).sum(dim=-1)
     flight_grid = grid_rows(flight_log_probs.detach(), n_traces)
     ris_grid = grid_rows(ris_log_probs, n_traces)
     log_probs = flight_grid + ris_grid
@@ -787,8 +800,11 @@ def hybrid_head_gradient(
     flight_rows = flight_coef.transpose(1, 2).reshape(n_nodes, n_rows)
     coef_rows = ris_coef.transpose(1, 2).reshape(n_nodes, n_rows)
     (grad_beta,) = th.autograd.grad(flight_log_probs, beta_params, grad_outputs=flight_rows)
-    # c * (onehot - softmax), built in the log-softmax's buffer
-    grad_logits = level_log_probs.exp_().mul_(-coef_rows[..., None, None])
+    # c * (onehot - softmax), built in the log-softmax's buffer (or from the one row of constant logits)
+    if constant_logits:
+        grad_logits = level_log_probs.exp().expand(grid_shape) * -coef_rows[..., None, None]
+    else:
+        grad_logits = level_log_probs.exp_().mul_(-coef_rows[..., None, None])
     grad_logits.scatter_add_(-1, index, coef_rows[..., None, None].expand(index.shape).to(grad_logits.dtype))
     if dist.output_activation == "sigmoid":
         grad_logits.mul_(logits * (1.0 - logits))
@@ -864,11 +880,15 @@ class SnapshotSurrogate:
             )
         return th.where(self.mask, -weights / self.mask.shape[1], th.zeros_like(weights))
 
-    def head_gradient(self, head_out: th.Tensor) -> tuple[th.Tensor, th.Tensor] | None:
+    def head_gradient(
+        self, head_out: th.Tensor, constant_logits: bool = False
+    ) -> tuple[th.Tensor, th.Tensor] | None:
         """The closed-form head gradient of the hybrid action (see :func:`hybrid_head_gradient`), else None."""
         if not isinstance(self.action_dist, HybridDistribution):
             return None
-        return hybrid_head_gradient(self.action_dist, head_out.float(), self.actions, self._coefficients)
+        return hybrid_head_gradient(
+            self.action_dist, head_out.float(), self.actions, self._coefficients, constant_logits
+        )
 
     def __call__(self, head_out: th.Tensor, extras: dict[str, th.Tensor]) -> th.Tensor:
         log_probs = _grid_log_probs(self.action_dist, head_out.float(), self.actions, extras)

@@ -156,3 +156,28 @@ def test_sampling_computes_the_constant_phases_once_and_draws_the_same(activatio
     assert th.equal(draws[0][0], draws[1][0]) and th.equal(draws[0][1], draws[1][1])
     assert draws[0][0][1].abs().sum() == 0  # node 1 inactive
     assert len(set(draws[0][0][0, :, 2:].flatten().tolist())) == C  # every level drawn somewhere
+
+
+@pytest.mark.parametrize("activation", [None, "sigmoid"])
+def test_the_head_gradient_computes_the_constant_phases_once_and_gives_the_same(activation):
+    from sb3_fed.stacked import StackedMLP, hybrid_head_gradient
+
+    kwargs = {} if activation is None else {"output_activation": activation}
+    policies = [_policy(**kwargs) for _ in range(2)]
+    with th.no_grad():
+        for n, policy in enumerate(policies):
+            policy.phase_logits.copy_(th.randn(M * C, generator=th.Generator().manual_seed(20 + n)))
+    stacked = StackedMLP(policies)
+    n_traces, horizon = 4, 3
+    obs = th.rand(2, n_traces * horizon, 5, generator=th.Generator().manual_seed(3))
+    head = stacked.forward_into(obs, stacked.allocate(n_traces * horizon))
+    g = th.Generator().manual_seed(4)
+    flight = th.rand(2, n_traces, horizon, 2, generator=g) * 0.9 + 0.05
+    ris = th.randint(0, C, (2, n_traces, horizon, M), generator=g).float()
+    actions = th.cat([flight, ris], dim=-1)
+    coef = th.randn(2, n_traces, horizon, generator=g)
+    pair = th.randn(2, n_traces, horizon, generator=g)
+    for coefficients in (lambda _: coef, lambda _: (coef, pair)):
+        plain = hybrid_head_gradient(stacked.action_dist, head, actions, coefficients)
+        once = hybrid_head_gradient(stacked.action_dist, head, actions, coefficients, constant_logits=True)
+        assert th.equal(plain[0], once[0]) and th.equal(plain[1], once[1])
