@@ -97,6 +97,21 @@ def _trajectory(env, policy, seed):
 
 
 @pytest.mark.parametrize("name", ["aligned-hover", "csi-oracle"])
+def test_policies_act_the_same_on_the_relative_observation(name):
+    """They read the paper's part of s[t], which observation="relative" leaves as it is."""
+    small = {"n_users": 4, "n_elements": 16, "phase_levels": 8, "horizon": 6}
+    runs = []
+    for observation in ("paper", "relative"):
+        env = gym.make("SAGIN-Hotspot-v0", observation=observation, **small)
+        paths, actions = _trajectory(env, make_policy(name, env), seed=3)
+        runs.append((paths, actions))
+    np.testing.assert_array_equal(runs[0][0], runs[1][0])
+    for a, b in zip(runs[0][1], runs[1][1]):
+        np.testing.assert_array_equal(a["flight"], b["flight"])
+        np.testing.assert_array_equal(a["ris"], b["ris"])
+
+
+@pytest.mark.parametrize("name", ["aligned-hover", "csi-oracle"])
 @pytest.mark.parametrize("seed", [0, 3])
 def test_policies_fly_the_same_trajectory_in_both_flight_forms(name, seed):
     """The policies plan moves in metres and encode them in the env's form.
