@@ -110,7 +110,20 @@ class TrimmedMean(AggregationStrategy):
         return f"TrimmedMean(trim={self.trim!r})"
 
 
-class GeometricMedian(AggregationStrategy):
+class _FromTheMedian(AggregationStrategy):
+    # A rule iterated from the coordinate-wise median: f < N / 2, as the median's breakdown point.
+
+    def max_faulty(self, n_nodes: int) -> int | None:
+        return (n_nodes - 1) // 2
+
+    def _start(self, gradients: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
+        check_gradients(gradients, self.name)
+        self.selected = None
+        points = gradients.detach().double()
+        return points, CoordinateMedian()(points)
+
+
+class GeometricMedian(_FromTheMedian):
     """
     Geometric median z* = argmin_z sum_n ||z - mu_n||_2 by Weiszfeld's iteration, smoothed as in
     RFA (Pillutla, Kakade and Harchaoui, 2022, https://arxiv.org/abs/1912.13445):
@@ -135,14 +148,8 @@ class GeometricMedian(AggregationStrategy):
         self.eps = check_positive(eps, "eps")
         self.n_iterations = 0
 
-    def max_faulty(self, n_nodes: int) -> int | None:
-        return (n_nodes - 1) // 2
-
     def __call__(self, gradients: th.Tensor) -> th.Tensor:
-        check_gradients(gradients, self.name)
-        self.selected = None
-        points = gradients.detach().double()
-        z = CoordinateMedian()(points)
+        points, z = self._start(gradients)
         self.n_iterations = 0
         for _ in range(self.max_iter):
             self.n_iterations += 1
@@ -244,7 +251,7 @@ class Krum(MultiKrum):
         return f"Krum(n_byzantine={self.n_byzantine!r})"
 
 
-class CenteredClipping(AggregationStrategy):
+class CenteredClipping(_FromTheMedian):
     """
     Centered clipping (Karimireddy, He and Jaggi, 2021, "Learning from history for Byzantine robust
     optimization", ICML, https://arxiv.org/abs/2012.10333), iterated ``n_iter`` times:
@@ -280,14 +287,8 @@ class CenteredClipping(AggregationStrategy):
         self.last_tau = float("nan")
         self.clipped: np.ndarray | None = None
 
-    def max_faulty(self, n_nodes: int) -> int | None:
-        return (n_nodes - 1) // 2
-
     def __call__(self, gradients: th.Tensor) -> th.Tensor:
-        check_gradients(gradients, self.name)
-        self.selected = None
-        points = gradients.detach().double()
-        v = CoordinateMedian()(points)
+        points, v = self._start(gradients)
         if self.tau == "auto":
             tau = self.tau_scale * float((points - v).norm(dim=1).median())
         else:

@@ -25,20 +25,14 @@ import torch as th
 from torch import nn
 
 from sb3_fed import FedPG
+from sb3_fed.experiments.grid import BYZANTINE_CARTPOLE_RULES
 from sb3_fed.experiments.training import greedy_return
 
 pytestmark = pytest.mark.slow
 
 N_NODES = 10
-ROBUST_RULES = (
-    "fedpg_br",
-    "multi_krum",
-    "krum",
-    "median",
-    "trimmed_mean",
-    "geometric_median",
-    "centered_clip",
-)
+#: every rule of the byzantine experiment's CartPole part but the mean
+ROBUST_RULES = tuple(rule for rule in BYZANTINE_CARTPOLE_RULES if rule != "mean")
 #: greedy return after 300 traces per node, no faults, seed 0 (measured, see the module docstring)
 NO_FAULT_MEASURED = {
     "fedpg_br": 217.6,

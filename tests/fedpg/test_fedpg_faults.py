@@ -10,6 +10,7 @@ import torch as th
 
 import sagin_envs
 from sb3_fed import FedCallback, FedPG
+from sb3_fed.aggregation import AGGREGATIONS
 
 SMALL = dict(n_users=2, n_elements=4, phase_levels=3, horizon=3)
 TINY = dict(net_arch=[16, 8])
@@ -61,15 +62,7 @@ def test_a_crashed_node_sends_nothing_and_keeps_its_partition():
 
 
 def test_random_action_nodes_act_at_random_and_robust_rules_run():
-    for rule in (
-        "median",
-        "trimmed_mean",
-        "geometric_median",
-        "krum",
-        "multi_krum",
-        "fedpg_br",
-        "centered_clip",
-    ):
+    for rule in (name for name in AGGREGATIONS if name != "mean"):
         model = _model(faults={0: "random_action"}, aggregation=rule)
         model.learn(total_traces=20)
         assert all(th.isfinite(p).all() for p in model.policy.parameters()), rule
