@@ -1,0 +1,15 @@
+SAGIN-Hotspot-v0:
+  fedpg-ap:  # sagin-fed tune study fedpg-ap-linear-factored-slot-cartesian-relative-constant-paper: best of 13 complete and 3 pruned trials (trial 6), mean validated rate 960.6 kbps on tuning seeds 100, 101, 102
+    head: linear  # trial 6
+    credit: factored-slot  # trial 6
+    learning_rate: 0.0007338528297475621  # trial 6
+    gamma: 0.9  # trial 6
+    adam_beta1: 0.5  # trial 6
+    adam_beta2: 0.9999  # trial 6
+    adam_eps: 1.8680357711025665e-08  # trial 6
+    head_gain: 0.6111447969124154  # trial 6
+    phase_lr_scale: 247.63985677353782  # trial 6
+    iw_clip: null  # trial 6
+    phase_logits: constant  # trial 6
+    flight: cartesian  # trial 6
+    observation: relative  # trial 6
