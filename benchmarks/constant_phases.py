@@ -2,8 +2,8 @@
 
 With ``FedPolicy(phase_logits="constant")`` (``tuned-beyond-paper``'s options) every row of the head
 holds the same phase logits. The sampling then computes their softmax and cdf once per node and
-step (``sample_actions(..., constant_logits=True)``) and the closed-form head gradient their
-sigmoid, log-softmax and softmax once per node (``hybrid_head_gradient(..., constant_logits=True)``).
+step and the closed-form head gradient their sigmoid, log-softmax and softmax once per node, as
+``StackedMLP.constant_phase_logits`` says.
 The per-row path is what both did before: the same values, bit for bit, computed on every row.
 
 The model is ``make_model("fedpg-ap", hparams="tuned-beyond-paper")`` at the paper budget (5 nodes,
@@ -25,35 +25,25 @@ import argparse
 import json
 import statistics
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from contextlib import contextmanager
-from typing import Any
 
 import torch as th
 
-import sb3_fed.node_sampling as node_sampling
-import sb3_fed.stacked as stacked
 from sb3_fed.experiments import make_model
+from sb3_fed.stacked import StackedMLP
 
 
 @contextmanager
 def per_row_path() -> Iterator[None]:
-    """Both shortcuts off: the functions the model calls, with ``constant_logits`` forced to False."""
-    sample, gradient = node_sampling.sample_actions, stacked.hybrid_head_gradient
-
-    def without(function: Callable[..., Any], n_args: int) -> Callable[..., Any]:
-        def call(*args: Any, **kwargs: Any) -> Any:
-            kwargs.pop("constant_logits", None)
-            return function(*args[:n_args], **kwargs)
-
-        return call
-
-    node_sampling.sample_actions = without(sample, 5)  # (dist, head, generators, active, extras)
-    stacked.hybrid_head_gradient = without(gradient, 4)  # (dist, head_out, actions, coefficients)
+    """Both shortcuts off: the stacked policies report no constant phase logits, so sampling and
+    the head gradient take their per-row path."""
+    shortcut = StackedMLP.constant_phase_logits
+    StackedMLP.constant_phase_logits = property(lambda self: False)  # type: ignore[method-assign]
     try:
         yield
     finally:
-        node_sampling.sample_actions, stacked.hybrid_head_gradient = sample, gradient
+        StackedMLP.constant_phase_logits = shortcut  # type: ignore[method-assign]
 
 
 def seconds_per_run(traces: int, warm_up: int) -> float:

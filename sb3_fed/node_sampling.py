@@ -266,7 +266,7 @@ def sample_nodes(
         step = buffers.rows(t * n_envs, (t + 1) * n_envs)
         head = stacked.forward_into(th.stack(obs), step)
         actions, log_probs = sample_actions(
-            stacked.action_dist, head, generators, active, stacked.extras, "phase_logits" in stacked.constants
+            stacked.action_dist, head, generators, active, stacked.extras, stacked.constant_phase_logits
         )
         if not isinstance(stacked.action_dist, HybridDistribution):
             actions = actions.reshape(n_nodes, n_envs, *stacked.action_space.shape)

@@ -312,6 +312,13 @@ class StackedMLP:
         return _unsupported_reason(policy) is None
 
     @property
+    def constant_phase_logits(self) -> bool:
+        """Whether the phase logits are a head constant, the same in every row
+        (``FedPolicy(phase_logits="constant")``): sampling and the head gradient then compute their
+        softmax once per node."""
+        return "phase_logits" in self.constants
+
+    @property
     def widths(self) -> list[int]:
         """Output width of every layer (hidden layers, then the head's P, constants included)."""
         return [int(w.shape[1]) for w in self.weights[:-1]] + [self.head_width]
@@ -461,7 +468,7 @@ class StackedMLP:
         """
         closed_form = getattr(loss_fn, "head_gradient", None)
         if closed_form is not None and not self.extras:
-            found_closed = closed_form(activations.head_out, constant_logits="phase_logits" in self.constants)
+            found_closed = closed_form(activations.head_out, constant_logits=self.constant_phase_logits)
             if found_closed is not None:
                 losses, grad_head = found_closed
                 flat = self._flat(self.backward(activations, grad_head), {}, self._constant_grads(grad_head))

@@ -72,7 +72,7 @@ def main() -> None:
     per_epoch = spec.n_hotspots * sum(spec.local_batch) / 2 + 2 * spec.master_batch  # about, for the budget
     model.learn(total_traces=int(args.epochs * per_epoch), callback=recorder)
     rows = recorder.rows[: args.epochs]
-    faulty = sorted(node for node, _ in spec.faults)
+    faulty = list(spec.faulty_nodes)
     honest = [n for n in range(spec.n_hotspots) if n not in faulty]
     kept = np.array([row["kept"] for row in rows])
     print(f"{spec.run_id}: {len(rows)} epochs; faulty nodes {faulty}")

@@ -289,7 +289,7 @@ def honest_reward(run: RunData, faulty: Iterable[int] | None = None) -> RunData:
     :param faulty: the nodes to leave out (None: the run's own faulty nodes); an attack-free run
         scored on an attacked run's honest nodes is the like-for-like reference
     """
-    faulty = {node for node, _ in run.spec.faults} if faulty is None else set(faulty)
+    faulty = set(run.spec.faulty_nodes if faulty is None else faulty)
     columns = [f"total_reward_node_{n}" for n in range(run.spec.n_hotspots) if n not in faulty]
     metrics = dict(run.metrics)
     metrics["honest_reward"] = np.nanmean(np.stack([run.metrics[c] for c in columns]), axis=0)
@@ -367,7 +367,7 @@ def byzantine_sagin_summary(results: str | os.PathLike) -> list[dict[str, Any]]:
         for rule, (_, runs) in rules.items():
             if runs:
                 values = final(runs)
-                faulty = {node for node, _ in runs[0].spec.faults}
+                faulty = set(runs[0].spec.faulty_nodes)
                 base = float(final(reference, faulty).mean()) if reference else float("nan")
                 rows.append(
                     {
@@ -441,7 +441,7 @@ def fig_byzantine_sagin(results: str | os.PathLike, threshold_mode: str | None =
     for ax, attack in zip(axes, attacks):
         if reference:
             first = next((runs[0] for _, runs in table[attack].values() if runs), None)
-            faulty = {node for node, _ in first.spec.faults} if first is not None else None
+            faulty = set(first.spec.faulty_nodes) if first is not None else None
             free = [honest_reward(r, faulty) for r in reference]
             grid, mean, _ = curve_mean_std(free, "honest_reward")
             ax.plot(grid, mean, color="black", linestyle="--", linewidth=1, label="mean, no attack")

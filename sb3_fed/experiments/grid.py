@@ -647,6 +647,11 @@ class RunSpec:
         return len(self.faults)
 
     @property
+    def faulty_nodes(self) -> tuple[int, ...]:
+        """The nodes with a fault (a crash included), in order."""
+        return tuple(sorted(node for node, _ in self.faults))
+
+    @property
     def run_id(self) -> str:
         """Folder name of the run: ``GROUP_seedS``."""
         return f"{self.group}_seed{self.seed}"

@@ -104,6 +104,7 @@ def test_the_grid_is_fedpg_br_setting_and_the_sagin_one():
     assert specs["sagin-sign_flip-centered_clip_seed4"].aggregation == "centered_clip"
     sagin = specs["sagin-little_is_enough-multi_krum_seed4"]
     assert sagin.n_hotspots == 5 and sagin.faults == ((0, "little_is_enough"),) and sagin.method == "fedpg-ap"
+    assert sagin.faulty_nodes == (0,) and cart.faulty_nodes == (0, 1, 2)
     assert sagin.net_arch == BUDGETS["paper"].net_arch and sagin.greedy_eval_every == 0
     assert not specs["sagin-none-mean_seed0"].faults and specs["sagin-none-mean_seed0"].aggregation == "mean"
     # the manifest names what the groups set, and only the byzantine groups carry the new keys

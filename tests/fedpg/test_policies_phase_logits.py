@@ -145,7 +145,7 @@ def test_sampling_computes_the_constant_phases_once_and_draws_the_same(activatio
         for n, policy in enumerate(policies):  # different, non-uniform vectors per node
             policy.phase_logits.copy_(th.randn(M * C, generator=th.Generator().manual_seed(10 + n)))
     stacked = StackedMLP(policies)
-    assert "phase_logits" in stacked.constants
+    assert stacked.constant_phase_logits and "phase_logits" in stacked.constants
     obs = th.rand(3, 64, 5, generator=th.Generator().manual_seed(2))
     head = stacked.forward_into(obs, stacked.allocate(64))
     draws = []
