@@ -8,6 +8,8 @@ form (:func:`sagin_envs.geometry.flight_displacement`):
   flight distance as a fraction of v_max; (any yaw, 0) hovers.
 - ``"cartesian"`` (beyond the paper): the displacement is v_max (2 flight - 1) per axis
   (x, y), scaled down to length v_max when longer (C3); (0.5, 0.5) hovers.
+- ``"waypoint"`` (beyond the paper): flight names the target point area (2 flight - 1) per
+  axis; the UAV flies straight toward it by at most v_max per slot (C3) and stops there.
 
 Malformed actions raise a ``ValueError`` that says what is wrong; nothing is silently
 clipped except float rounding at the [0, 1] edges.

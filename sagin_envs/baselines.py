@@ -123,7 +123,8 @@ class AlignedHoverPolicy(_ReferencePolicy):
         return centroid - uav[:, :2]
 
     def __call__(self, obs: np.ndarray, info: dict[str, Any] | None = None) -> dict[str, np.ndarray]:
-        flight = flight_action(self.centroid_offset(obs), self.config)  # capped at v_max (C3)
+        uav = self._state(obs)[0]
+        flight = flight_action(self.centroid_offset(obs), self.config, uav)  # capped at v_max (C3)
         return self._action(flight, np.zeros((self.num_envs, self.config.n_elements)))
 
 
@@ -193,13 +194,17 @@ class CSIOraclePolicy(_ReferencePolicy):
         self.channel = self.base.simulator.channel
         self.lookahead = isinstance(self.channel.los, OnesLoS) if lookahead is None else bool(lookahead)
         yaw, speed = np.meshgrid(np.arange(headings) / headings, speeds, indexing="ij")
-        #: candidate flight actions of the env's form (1 + headings x len(speeds), 2): hovering,
-        #: then headings x speeds; hovering first wins ties
-        self.candidates = np.concatenate([np.zeros((1, 2)), np.stack([yaw.ravel(), speed.ravel()], axis=-1)])
-        if self.config.flight != "polar":
-            # the moves are defined in polar; encoding the same moves keeps both forms' choices equal
-            moves = flight_displacement(self.candidates, self.config.replace(flight="polar"))
-            self.candidates = flight_action(moves, self.config)
+        polar = np.concatenate([np.zeros((1, 2)), np.stack([yaw.ravel(), speed.ravel()], axis=-1)])
+        #: candidate moves (1 + headings x len(speeds), 2) in metres: hovering, then headings x
+        #: speeds; hovering first wins ties. Defined in polar, so every flight form chooses alike
+        self.moves = flight_displacement(polar, self.config.replace(flight="polar"))
+        #: the moves as flight actions of the env's form, or None for ``"waypoint"``, whose
+        #: actions depend on the UAV's position and are encoded each slot
+        self.candidates: np.ndarray | None = polar
+        if self.config.flight == "cartesian":
+            self.candidates = flight_action(self.moves, self.config)
+        elif self.config.flight == "waypoint":
+            self.candidates = None
         self.half = np.asarray(self.config.area)
         axis = np.linspace(-1.0, 1.0, grid)
         x, y = np.meshgrid(axis * self.half[0], axis * self.half[1])
@@ -211,10 +216,15 @@ class CSIOraclePolicy(_ReferencePolicy):
         config, channel = self.config, self.channel
         uav, users, active = self._state(obs)
         served = _served(active)  # (B, K)
-        n_copies, n_cand = self.num_envs, self.candidates.shape[0]
+        n_copies, n_cand = self.num_envs, self.moves.shape[0]
         lr = np.asarray(self.base.oracle_lr_channel()).reshape(n_copies, 1, config.n_elements)
         # Candidate positions and the users seen from each: (B * Q, 3) and (B * Q, K, 3).
-        moved = fly(np.repeat(uav, n_cand, axis=0), np.tile(self.candidates, (n_copies, 1)), config)
+        start = np.repeat(uav, n_cand, axis=0)
+        if self.candidates is None:
+            candidates = flight_action(np.tile(self.moves, (n_copies, 1)), config, start)
+        else:
+            candidates = np.tile(self.candidates, (n_copies, 1))
+        moved = fly(start, candidates, config)
         seen = np.repeat(users, n_cand, axis=0)
         scale = channel.ru_scale(moved, seen).reshape(n_copies, n_cand, -1)  # a_k / sqrt(K + 1)
         if isinstance(channel.los, OnesLoS):
@@ -242,7 +252,7 @@ class CSIOraclePolicy(_ReferencePolicy):
             score = score + future.mean(axis=-1).sum(axis=-1)
         best = np.argmax(score, axis=-1)  # (B,)
         ris = ris[np.arange(n_copies), np.minimum(best, ris.shape[1] - 1)]
-        return self._action(self.candidates[best], ris)
+        return self._action(candidates.reshape(n_copies, n_cand, 2)[np.arange(n_copies), best], ris)
 
     def _efficiency(self, gain: np.ndarray, los_power: np.ndarray, power: np.ndarray) -> np.ndarray:
         """log2(1 + gamma a^2 / (K + 1) (K |LoS|^2 + ||c||^2)) for ``gain`` = a^2 / (K + 1)."""

@@ -23,7 +23,7 @@ LOS_MODELS = ("ones", "upa")
 HANDOVERS = ("paper", "elevation")
 SAMPLERS = ("fast", "reference")
 SATELLITE_STARTS = ("pass_start", "random")
-FLIGHT_MODELS = ("polar", "cartesian")
+FLIGHT_MODELS = ("polar", "cartesian", "waypoint")
 OBSERVATIONS = ("paper", "relative")
 
 
@@ -143,7 +143,9 @@ class SystemConfig:
     :param flight: form of the flight action, ``"polar"`` (paper, C3-C4: flight[0] is the yaw
         as a fraction of a turn, flight[1] the distance as a fraction of v_max) or
         ``"cartesian"`` (beyond the paper: displacement v_max (2 flight - 1) per axis, scaled
-        down to length v_max when longer, so (0.5, 0.5) hovers)
+        down to length v_max when longer, so (0.5, 0.5) hovers) or ``"waypoint"`` (beyond the
+        paper: flight names a target point area (2 flight - 1) per axis, and the UAV flies toward
+        it by at most v_max per slot, so it stops there)
     :param observation: what s[t] holds, ``"paper"`` (Sec. III.C: positions, activations and FAS
         flags) or ``"relative"`` (beyond the paper: the same, followed by every active user's offset
         from the UAV, nu_k (p^U_k - p^R[t-1]) per horizontal axis; no new information, but the

@@ -50,7 +50,7 @@ import gymnasium as gym
 import numpy as np
 
 from sagin_envs.config import HotspotProfile, SystemConfig
-from sagin_envs.geometry import hover_action
+from sagin_envs.geometry import flight_action, hover_action
 from sagin_envs.hotspot import build_config
 from sagin_envs.vector import SAGINVectorEnv
 
@@ -270,10 +270,12 @@ def collect_node_statistics(
             raise ValueError(f"episodes must equal the vector env's num_envs={base.num_envs}, got {episodes}")
         return _vector_statistics(base, seed)
     config = base.config
-    hover = {"flight": hover_action(config).astype(np.float32), "ris": np.zeros(config.n_elements, np.int64)}
     positions, fas, active = [], [], []
     for episode in range(episodes):
         _, info = env.reset(seed=seed + episode)
+        # the UAV's flight does not move the users: any action serves, hovering is the plainest
+        flight = hover_action(config, info["uav_position"]).astype(np.float32)
+        hover = {"flight": flight, "ris": np.zeros(config.n_elements, np.int64)}
         positions.append(info["user_positions"])
         fas.append(info["fas"])
         for _ in range(config.horizon):
@@ -284,11 +286,11 @@ def collect_node_statistics(
 
 def _vector_statistics(env: SAGINVectorEnv, seed: int) -> NodeStatistics:
     config = env.config
+    _, info = env.reset(seed=seed)
     hover = {
-        "flight": np.tile(hover_action(config).astype(np.float32), (env.num_envs, 1)),
+        "flight": flight_action(np.zeros((env.num_envs, 2)), config, info["uav_position"]).astype(np.float32),
         "ris": np.zeros((env.num_envs, config.n_elements), np.int64),
     }
-    _, info = env.reset(seed=seed)
     positions, fas = info["user_positions"], info["fas"]
     active = []
     for _ in range(config.horizon):

@@ -3,8 +3,9 @@
 - Users (Sec. II.A "Users Distribution"): fixed within an episode, drawn at reset from
   the hotspot's Gaussian cluster and clipped to the area.
 - UAV (Eq. coord_relay, constraints C1-C4): p[t+1] = p[t] + v e(theta), clipped to the
-  area, fixed altitude; the flight action is polar (paper) or, with ``flight="cartesian"``,
-  a per-axis displacement (:func:`flight_displacement`, :func:`flight_action`).
+  area, fixed altitude; the flight action is polar (paper) or, beyond the paper, a per-axis
+  displacement (``flight="cartesian"``) or a target point (``flight="waypoint"``)
+  (:func:`flight_displacement`, :func:`flight_action`).
 - LEO satellite (Eq. LEO_p and its handover form): circular orbit in the x-z plane around
   the Earth's centre at [0, 0, -R^E]. The handover rule is a pluggable component chosen by
   name, so new rules can be added without touching the env.
@@ -53,41 +54,58 @@ def sample_activation(rng: np.random.Generator, activation_prob: np.ndarray, n_u
     return rng.random((activation_prob.shape[0], n_users)) < activation_prob[:, None]
 
 
-def flight_displacement(flight: np.ndarray, config: SystemConfig) -> np.ndarray:
+def flight_displacement(
+    flight: np.ndarray, config: SystemConfig, position: np.ndarray | None = None
+) -> np.ndarray:
     """The horizontal displacement a flight action asks for (Eq. coord_relay, C3-C4).
 
     ``config.flight == "polar"`` (paper): yaw theta = 2 pi flight[0] (mod 2 pi, C4) and
     distance v = v_max flight[1] (C3), displacement v (cos theta, sin theta).
     ``"cartesian"`` (beyond the paper): displacement v_max (2 flight - 1) per axis, scaled
     down to length v_max when longer (C3), so flight = (0.5, 0.5) hovers.
+    ``"waypoint"`` (beyond the paper): flight names the target point area (2 flight - 1) per
+    axis, and the UAV moves toward it by at most v_max (C3): the displacement is
+    target - p[t], scaled down to length v_max when longer. The UAV stops at its target.
 
     :param flight: (B, 2) flight actions in [0, 1]
-    :param config: system configuration (v_max, flight form)
+    :param config: system configuration (v_max, flight form, area)
+    :param position: (B, 2) or (B, 3) UAV positions before the move; needed by ``"waypoint"`` only
     :return: (B, 2) displacement (dx, dy) in metres, of length at most v_max
     """
     flight = np.asarray(flight, dtype=np.float64)
     if config.flight == "cartesian":
         step = config.v_max * (2.0 * flight - 1.0)
         return _cap(step, config.v_max)
+    if config.flight == "waypoint":
+        target = np.asarray(config.area) * (2.0 * flight - 1.0)
+        return _cap(target - _horizontal(position, "flight_displacement"), config.v_max)
     theta = np.mod(2.0 * np.pi * flight[:, 0], 2.0 * np.pi)
     distance = config.v_max * flight[:, 1]
     return np.stack([distance * np.cos(theta), distance * np.sin(theta)], axis=-1)
 
 
-def flight_action(displacement: np.ndarray, config: SystemConfig) -> np.ndarray:
+def flight_action(
+    displacement: np.ndarray, config: SystemConfig, position: np.ndarray | None = None
+) -> np.ndarray:
     """The flight action that moves the UAV by ``displacement`` (inverse of :func:`flight_displacement`).
 
-    Lets a policy that plans a move (Eq. coord_relay) speak either flight form. A
+    Lets a policy that plans a move (Eq. coord_relay) speak any flight form. A
     displacement longer than v_max is capped at v_max in its direction (C3). ``"polar"``:
     yaw mod(atan2(dy, dx) / (2 pi), 1) (C4) and distance min(|d|, v_max) / v_max (0 when
     v_max = 0). ``"cartesian"``: (1 + d / v_max) / 2 per axis ((0.5, 0.5) when v_max = 0).
+    ``"waypoint"``: the target p[t] + d, as (1 + (p[t] + d) / area) / 2 per axis, clipped to
+    the area (C1, C2), where :func:`fly` would clip the move too.
 
     :param displacement: (B, 2) desired horizontal displacement (dx, dy) in metres
-    :param config: system configuration (v_max, flight form)
+    :param config: system configuration (v_max, flight form, area)
+    :param position: (B, 2) or (B, 3) UAV positions before the move; needed by ``"waypoint"`` only
     :return: (B, 2) float64 flight actions in [0, 1] of the config's form
     """
     displacement = np.asarray(displacement, dtype=np.float64)
     v_max = config.v_max
+    if config.flight == "waypoint":
+        target = _horizontal(position, "flight_action") + _cap(displacement, max(v_max, 0.0))
+        return np.clip(0.5 + 0.5 * target / np.asarray(config.area), 0.0, 1.0)
     if config.flight == "cartesian":
         if v_max <= 0:
             return np.full(displacement.shape, 0.5)
@@ -99,6 +117,13 @@ def flight_action(displacement: np.ndarray, config: SystemConfig) -> np.ndarray:
     return np.stack([yaw, step], axis=-1)
 
 
+def _horizontal(position: np.ndarray | None, caller: str) -> np.ndarray:
+    """The (B, 2) horizontal part of UAV positions, which the waypoint form needs."""
+    if position is None:
+        raise ValueError(f'{caller}: flight="waypoint" needs the UAV position (position=...), got None')
+    return np.asarray(position, dtype=np.float64)[..., :2]
+
+
 def _cap(displacement: np.ndarray, v_max: float) -> np.ndarray:
     """``displacement`` (B, 2) scaled down to length v_max where longer."""
     length = np.linalg.norm(displacement, axis=-1, keepdims=True)
@@ -106,13 +131,16 @@ def _cap(displacement: np.ndarray, v_max: float) -> np.ndarray:
     return displacement * scale
 
 
-def hover_action(config: SystemConfig) -> np.ndarray:
-    """The flight action that keeps the UAV in place: (0, 0) polar, (0.5, 0.5) cartesian.
+def hover_action(config: SystemConfig, position: np.ndarray | None = None) -> np.ndarray:
+    """The flight action that keeps the UAV in place: (0, 0) polar, (0.5, 0.5) cartesian, the
+    UAV's own position as the target for ``"waypoint"``.
 
     :param config: system configuration (flight form)
+    :param position: (2,) or (3,) UAV position; needed by ``"waypoint"`` only
     :return: (2,) float64 flight action
     """
-    return flight_action(np.zeros((1, 2)), config)[0]
+    where = None if position is None else np.asarray(position, dtype=np.float64)[None]
+    return flight_action(np.zeros((1, 2)), config, where)[0]
 
 
 def fly(position: np.ndarray, flight: np.ndarray, config: SystemConfig) -> np.ndarray:
@@ -122,15 +150,15 @@ def fly(position: np.ndarray, flight: np.ndarray, config: SystemConfig) -> np.nd
     ``"polar"`` (paper) maps flight[:, 0] in [0, 1] to the yaw theta = 2 pi flight[0]
     (mod 2 pi, C4) and flight[:, 1] to the distance v = v_max flight[1] (C3);
     ``"cartesian"`` moves by v_max (2 flight - 1) per axis, scaled down to length v_max
-    when longer (C3). The new position is clipped to the area (C1, C2); the altitude is
-    unchanged.
+    when longer (C3); ``"waypoint"`` moves toward the target area (2 flight - 1) by at most
+    v_max. The new position is clipped to the area (C1, C2); the altitude is unchanged.
 
     :param position: (B, 3) positions before the move
     :param flight: (B, 2) validated flight actions in [0, 1]
     :return: (B, 3) positions after the move
     """
     moved = position.copy()
-    moved[:, :2] += flight_displacement(flight, config)
+    moved[:, :2] += flight_displacement(flight, config, position)
     area = np.asarray(config.area)
     moved[:, :2] = np.clip(moved[:, :2], -area, area)
     return moved

@@ -106,7 +106,7 @@ class SAGINHotspotEnv(gym.Env):
     carries a reconfigurable intelligent surface (RIS) of M elements (the reflected
     downlink of the paper, Sec. II). A fraction of the users carry fluid-antenna systems
     (FAS) with H1 x H2 ports and receive on their best port. Each slot the agent steers
-    the UAV (yaw and distance; a cartesian step with ``flight="cartesian"``) and sets the
+    the UAV (yaw and distance; a cartesian step or a target point with ``flight=``) and sets the
     M RIS phases to C discrete levels, to maximise the mean downlink rate of the active
     users (problem (OP_obj), C1-C5).
 
@@ -119,7 +119,10 @@ class SAGINHotspotEnv(gym.Env):
     * ``"cartesian"`` (beyond the paper): displacement v_max (2 flight - 1) along (x, y),
       scaled down to length v_max when longer (C3); (0.5, 0.5) hovers. A policy network
       learns the step towards the users more easily in this form, which has no wrap-around
-      of the yaw at east.
+      of the yaw at east;
+    * ``"waypoint"`` (beyond the paper): flight -> target point area (2 flight - 1) per
+      axis; the UAV flies straight toward it by at most v_max per slot (C3) and stops
+      there, so a constant action flies to a point and hovers over it.
 
     Malformed actions (wrong keys or shapes, NaN, values outside the space) raise
     ``ValueError``.

@@ -13,8 +13,8 @@ Stock SB3 algorithms (PPO, A2C, ...) take a single ``Box``, ``Discrete`` or
   :class:`FlattenHybridVectorAction` does the same for a batched
   :class:`sagin_envs.vector.SAGINVectorEnv` (actions of shape (B, 2 + M)).
 * :class:`DiscretizeHybridAction` -> ``MultiDiscrete([n_headings, n_speeds] + [C] * M)``:
-  the flight move on a heading x speed grid (told to the env in its ``flight`` form, polar
-  or cartesian), the phase indices passed through.
+  the flight move on a heading x speed grid (told to the env in its ``flight`` form, polar,
+  cartesian or waypoint), the phase indices passed through.
 
 Both raise ``ValueError`` on malformed actions (wrong shape, NaN, values outside the
 space) instead of clipping them; only float rounding within ``ACTION_TOLERANCE`` of the
@@ -237,7 +237,8 @@ class FlattenHybridAction(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
     ``Box(0, 1, (2 + M,), float32)``:
 
     * ``a[0:2]`` -> ``flight`` unchanged, in the env's ``flight`` form (polar: yaw and
-      distance fractions, C3-C4; cartesian: per-axis displacement fractions);
+      distance fractions, C3-C4; cartesian: per-axis displacement fractions; waypoint: the
+      target point's per-axis fractions of the area);
     * ``a[2 + m]`` = v -> phase index ``c = round(v (C - 1))`` of element m (ties up),
       i.e. the level grid is ``v = c / (C - 1)`` and Box value -> index -> Box is exact on
       the grid (C5: phi = 2 pi c / C).
@@ -361,12 +362,14 @@ class DiscretizeHybridAction(gym.ActionWrapper, gym.utils.RecordConstructorArgs)
       from hovering (s = 0) to full speed (s = n_speeds - 1) (C3);
     * ``a[2 + m]`` -> ``ris[m]``, the phase index of element m (C5).
 
-    The grid is polar in both flight forms. On an env made with ``flight="cartesian"``
+    The grid is polar in every flight form. On an env made with ``flight="cartesian"``
     (``env.unwrapped.config.flight``) the wrapper encodes the grid move (heading, distance)
     as that env's cartesian flight action (:func:`sagin_envs.geometry.flight_action`), so a
     bin moves the UAV as it does on a polar env (up to the float32 rounding of the action),
-    and :meth:`reverse_action` decodes a cartesian flight back to the nearest bins. The
-    helpers :func:`bins_to_flight` and :func:`flight_to_bins` are the polar form.
+    and :meth:`reverse_action` decodes a cartesian flight back to the nearest bins. On
+    ``flight="waypoint"`` it encodes the move as the target point from the UAV's position at
+    the time of the call (``env.unwrapped.simulator.uav``), so the same bin makes the same
+    move. The helpers :func:`bins_to_flight` and :func:`flight_to_bins` are the polar form.
 
     Wrong shapes, non-integer values or indices out of range raise ``ValueError``.
 
@@ -409,26 +412,34 @@ class DiscretizeHybridAction(gym.ActionWrapper, gym.utils.RecordConstructorArgs)
     def bins_to_flight(self, bins: Any) -> np.ndarray:
         """Flight bins (..., 2) -> float32 flight actions (..., 2) of the env's form.
 
-        Polar: :func:`bins_to_flight`; cartesian: the same move encoded by
-        :func:`sagin_envs.geometry.flight_action`.
+        Polar: :func:`bins_to_flight`; cartesian and waypoint: the same move encoded by
+        :func:`sagin_envs.geometry.flight_action` (waypoint: from the UAV's current position).
         """
         flight = bins_to_flight(bins, self.n_headings, self.n_speeds)
         if self.flight_form == "polar":
             return flight
         moves = flight_displacement(flight.reshape(-1, 2), self._polar)
-        return flight_action(moves, self._config).reshape(flight.shape).astype(np.float32)
+        encoded = flight_action(moves, self._config, self._uav_position())
+        return encoded.reshape(flight.shape).astype(np.float32)
 
     def flight_to_bins(self, flight: Any) -> np.ndarray:
         """Flight actions (..., 2) of the env's form -> nearest int64 bins (..., 2).
 
-        Polar: :func:`flight_to_bins`; cartesian: the move decoded by
-        :func:`sagin_envs.geometry.flight_displacement`, then its nearest bins.
+        Polar: :func:`flight_to_bins`; cartesian and waypoint: the move decoded by
+        :func:`sagin_envs.geometry.flight_displacement` (waypoint: from the UAV's current
+        position), then its nearest bins.
         """
         if self.flight_form != "polar":
             values = _check_flight(flight)
-            moves = flight_displacement(values.reshape(-1, 2), self._config)
+            moves = flight_displacement(values.reshape(-1, 2), self._config, self._uav_position())
             flight = flight_action(moves, self._polar).reshape(values.shape)
         return flight_to_bins(flight, self.n_headings, self.n_speeds)
+
+    def _uav_position(self) -> np.ndarray | None:
+        """The wrapped env's UAV position (1, 3) for ``flight="waypoint"``, else None."""
+        if self.flight_form != "waypoint":
+            return None
+        return np.asarray(self.env.unwrapped.simulator.uav, dtype=np.float64).reshape(-1, 3)
 
     def action(self, action: Any) -> dict[str, np.ndarray]:
         """MultiDiscrete action (2 + M,) -> hybrid Dict action of the wrapped env.

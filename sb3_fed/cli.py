@@ -767,8 +767,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--flight",
         choices=FLIGHT_MODELS,
         default="polar",
-        help="the env's flight action: polar (the paper's yaw and distance, default) or cartesian (a step "
-        "v_max (2 f - 1), beyond the paper; docs/envs.md)",
+        help="the env's flight action: polar (the paper's yaw and distance, default), cartesian (a step "
+        "v_max (2 f - 1)) or waypoint (a target point the UAV flies to), both beyond the paper; docs/envs.md",
     )
     tune.add_argument(
         "--observation",

@@ -165,11 +165,9 @@ class StudyConfig:
     @property
     def name(self) -> str:
         """The study's name and folder:
-        ``METHOD[-HEAD-CREDIT][-cartesian][-relative][-constant]-BUDGET``."""
+        ``METHOD[-HEAD-CREDIT][-cartesian|-waypoint][-relative][-constant]-BUDGET``."""
         parts = [self.method] + ([self.head, self.credit] if self.head else [])
-        parts += ["cartesian"] * (self.flight == "cartesian") + ["relative"] * (
-            self.observation == "relative"
-        )
+        parts += [self.flight] * (self.flight != "polar") + ["relative"] * (self.observation == "relative")
         parts += ["constant"] * (self.phase_logits == "constant")
         return "-".join(str(p) for p in [*parts, get_budget(self.budget).name])
 

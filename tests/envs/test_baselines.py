@@ -117,20 +117,24 @@ def test_policies_fly_the_same_trajectory_in_both_flight_forms(name, seed):
     """The policies plan moves in metres and encode them in the env's form.
 
     Tolerance: the action is float32, so each slot's move carries the float32 rounding of its
-    encoding (about 2^-24 v_max per axis in either form, a few um), accumulated over T = 30 slots.
+    encoding (about 2^-24 v_max per axis in the polar and cartesian forms, a few um), accumulated
+    over T = 30 slots; the waypoint form rounds a target point, 2^-24 of the 1,000 m area, about
+    60 um per slot.
     """
     paths = {}
-    for form in ("polar", "cartesian"):
+    for form in ("polar", "cartesian", "waypoint"):
         env = gym.make("SAGIN-Hotspot-v0", flight=form)
         paths[form], actions = _trajectory(env, make_policy(name, env), seed)
         assert all(env.action_space.contains(action) for action in actions)
     np.testing.assert_allclose(paths["cartesian"], paths["polar"], rtol=0, atol=1e-4)
+    np.testing.assert_allclose(paths["waypoint"], paths["polar"], rtol=0, atol=2e-3)
     moved = np.linalg.norm(np.diff(paths["polar"][:, :2], axis=0), axis=-1)
     assert moved.max() > 11.9  # the episode does fly (at v_max = 12 m), not only hover
 
 
-def test_policies_speak_the_cartesian_form_in_the_vector_env():
-    vec = sagin_envs.SAGINVectorEnv(3, flight="cartesian")
+@pytest.mark.parametrize("form", ["cartesian", "waypoint"])
+def test_policies_speak_the_other_forms_in_the_vector_env(form):
+    vec = sagin_envs.SAGINVectorEnv(3, flight=form)
     obs, info = vec.reset(seed=1)
     for name in ("aligned-hover", "csi-oracle"):
         action = make_policy(name, vec)(obs, info)
@@ -138,10 +142,8 @@ def test_policies_speak_the_cartesian_form_in_the_vector_env():
         assert all(
             vec.single_action_space.contains({"flight": f, "ris": r}) for f, r in zip(*action.values())
         )
-    made = gym.make_vec(
-        "SAGIN-Hotspot-v0", num_envs=2, vectorization_mode="vector_entry_point", flight="cartesian"
-    )
-    assert made.unwrapped.config.flight == "cartesian"
+    made = gym.make_vec("SAGIN-Hotspot-v0", num_envs=2, vectorization_mode="vector_entry_point", flight=form)
+    assert made.unwrapped.config.flight == form
 
 
 def test_polar_encodings_are_unchanged():
@@ -162,6 +164,12 @@ def test_polar_encodings_are_unchanged():
     # east at half and full speed, then north (heading 4 of 16) at half and full speed
     np.testing.assert_allclose(
         cartesian[[1, 2, 9, 10]], [[0.75, 0.5], [1.0, 0.5], [0.5, 0.75], [0.5, 1.0]], atol=1e-12
+    )
+    # the waypoint form's actions depend on where the UAV is: the same moves, encoded each slot
+    waypoint = CSIOraclePolicy(gym.make("SAGIN-Hotspot-v0", flight="waypoint"))
+    assert waypoint.candidates is None
+    np.testing.assert_allclose(
+        waypoint.moves[[0, 1, 2, 9, 10]], [[0, 0], [6, 0], [12, 0], [0, 6], [0, 12]], atol=1e-12
     )
 
 

@@ -37,8 +37,11 @@ BAD_KWARGS: list[tuple[dict[str, Any], str]] = [
     ({"los": "rayleigh"}, re.escape("los must be one of ['ones', 'upa']")),
     ({"handover": "never"}, re.escape("handover must be one of ['paper', 'elevation']")),
     ({"sampler": "slow"}, re.escape("sampler must be one of ['fast', 'reference']")),
-    ({"flight": "spherical"}, re.escape("flight must be one of ['polar', 'cartesian'], got 'spherical'")),
-    ({"flight": None}, re.escape("flight must be one of ['polar', 'cartesian'], got None")),
+    (
+        {"flight": "spherical"},
+        re.escape("flight must be one of ['polar', 'cartesian', 'waypoint'], got 'spherical'"),
+    ),
+    ({"flight": None}, re.escape("flight must be one of ['polar', 'cartesian', 'waypoint'], got None")),
     ({"observation": "raw"}, re.escape("observation must be one of ['paper', 'relative'], got 'raw'")),
     ({"ports": (5,)}, r"ports must be a tuple of 2 values"),
     ({"ports": (5, 5, 5)}, r"ports must be a tuple of 2 values"),

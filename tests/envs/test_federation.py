@@ -110,7 +110,7 @@ def test_heterogeneity_validation_names_the_parameter(kwargs, name):
         ({"virtual_mixture": "blend"}, "virtual_mixture"),
         ({"n_users": 0}, "n_users"),
         ({"link_budget": "optimistic"}, "link_budget"),
-        ({"flight": "polarish"}, "flight must be one of ['polar', 'cartesian']"),
+        ({"flight": "polarish"}, "flight must be one of ['polar', 'cartesian', 'waypoint']"),
         ({"fas_ratio": 0.3}, "fas_ratio"),
         ({"profile": HotspotProfile()}, "profile"),
     ],

@@ -108,25 +108,63 @@ def test_flight_displacement_by_hand() -> None:
     np.testing.assert_allclose(flight_displacement(polar, PAPER), expected, atol=1e-12)
 
 
-@pytest.mark.parametrize("form", ["polar", "cartesian"])
+WAYPOINT = SystemConfig(v_max=12.0, flight="waypoint")
+
+
+@pytest.mark.parametrize("form", ["polar", "cartesian", "waypoint"])
 def test_flight_action_inverts_flight_displacement(form: str) -> None:
     config = PAPER.replace(flight=form)
     rng = np.random.default_rng(0)
     angle, length = rng.uniform(0, 2 * np.pi, 200), 12.0 * np.sqrt(rng.random(200))
     moves = np.column_stack([length * np.cos(angle), length * np.sin(angle)])
     moves[:4] = [[0.0, 0.0], [12.0, 0.0], [0.0, -12.0], [-12.0 / math.sqrt(2)] * 2]  # hover and |d| = v_max
-    action = flight_action(moves, config)
+    # the waypoint form encodes a move from where the UAV is (inside the area, so nothing is clipped)
+    where = rng.uniform(-400.0, 400.0, (200, 2)) if form == "waypoint" else None
+    action = flight_action(moves, config, where)
     assert action.shape == (200, 2) and np.all((action >= 0.0) & (action <= 1.0))
-    np.testing.assert_allclose(flight_displacement(action, config), moves, atol=1e-9)
+    np.testing.assert_allclose(flight_displacement(action, config, where), moves, atol=1e-9)
     # longer moves are capped at v_max in their direction (C3)
     far = moves[4:] * (50.0 / np.linalg.norm(moves[4:], axis=-1, keepdims=True))
-    capped = flight_displacement(flight_action(far, config), config)
+    part = None if where is None else where[4:]
+    capped = flight_displacement(flight_action(far, config, part), config, part)
     np.testing.assert_allclose(capped, far * (12.0 / 50.0), atol=1e-9)
+    first = None if where is None else where[:1]
     np.testing.assert_allclose(
-        flight_action(np.array([[30.0, -40.0]]), config),
-        flight_action(np.array([[7.2, -9.6]]), config),
+        flight_action(np.array([[30.0, -40.0]]), config, first),
+        flight_action(np.array([[7.2, -9.6]]), config, first),
         atol=1e-12,
     )
+
+
+def test_waypoint_flight_by_hand() -> None:
+    where = np.array([[100.0, -50.0, 100.0], [100.0, -50.0, 100.0], [0.0, 0.0, 100.0], [0.0, 0.0, 100.0]])
+    # targets: the area's centre, the UAV's own position, 5 m east, the north-east corner
+    flight = np.array([[0.5, 0.5], [0.6, 0.45], [0.505, 0.5], [1.0, 1.0]])
+    half = 12.0 / math.sqrt(2.0)
+    expected = [
+        [-100.0 * 12.0 / math.hypot(100, 50), 50.0 * 12.0 / math.hypot(100, 50)],
+        [0, 0],
+        [5, 0],
+        [half, half],
+    ]
+    np.testing.assert_allclose(flight_displacement(flight, WAYPOINT, where), expected, atol=1e-9)
+    np.testing.assert_allclose(hover_action(WAYPOINT, where[0]), [0.6, 0.45], atol=1e-12)
+    with pytest.raises(ValueError, match=r'flight_displacement: flight="waypoint" needs the UAV position'):
+        flight_displacement(flight, WAYPOINT)
+    with pytest.raises(ValueError, match=r'flight_action: flight="waypoint" needs the UAV position'):
+        hover_action(WAYPOINT)
+
+
+def test_a_constant_waypoint_flies_there_and_stops() -> None:
+    # 300 m away at 12 m per slot: 25 slots of full speed, then it hovers over the target
+    position = np.array([[-300.0, 0.0, 100.0]])
+    target = np.array([[0.5, 0.5]])  # the area's centre
+    track = []
+    for _ in range(30):
+        position = fly(position, target, WAYPOINT)
+        track.append(position[0, 0])
+    np.testing.assert_allclose(np.diff(track[:25]), 12.0, atol=1e-9)
+    np.testing.assert_allclose(track[24:], 0.0, atol=1e-9)
 
 
 def test_hover_action_and_zero_v_max() -> None:
@@ -165,7 +203,9 @@ def test_cartesian_fly_moves_at_most_v_max() -> None:
 
 
 def test_unknown_flight_form_is_refused() -> None:
-    with pytest.raises(ValueError, match=r"flight must be one of \['polar', 'cartesian'\], got 'spherical'"):
+    with pytest.raises(
+        ValueError, match=r"flight must be one of \['polar', 'cartesian', 'waypoint'\], got 'spherical'"
+    ):
         SystemConfig(flight="spherical")
 
 

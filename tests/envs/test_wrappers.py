@@ -291,6 +291,14 @@ def test_discretize_on_a_cartesian_env_moves_as_on_a_polar_env():
     # same bins, same UAV path (up to the float32 rounding of the cartesian action)
     _, info_p = polar.reset(seed=0)
     _, info_c = cartesian.reset(seed=0)
+    # the waypoint form too (a target point 2^-24 of the area off in float32: atol 2 mm)
+    waypoint = make(DiscretizeHybridAction, flight="waypoint", **SMALL)
+    waypoint.reset(seed=0)
+    for k in range(8):
+        for s in range(3):
+            out = waypoint.action(np.array([k, s, *ris]))
+            assert waypoint.env.action_space.contains(out)
+            np.testing.assert_array_equal(waypoint.reverse_action(out), [k if s else 0, s, *ris])
     rng = np.random.default_rng(0)
     for _ in range(28):  # then two more slots of the horizon T = 30
         action = np.array([rng.integers(8), rng.integers(3), 0, 0, 0, 0])
@@ -298,6 +306,8 @@ def test_discretize_on_a_cartesian_env_moves_as_on_a_polar_env():
         _, r_c, _, _, info_c = cartesian.step(action)
         np.testing.assert_allclose(info_c["uav_position"], info_p["uav_position"], rtol=0, atol=1e-4)
         assert r_c == pytest.approx(r_p, rel=1e-5)
+        _, _, _, _, info_w = waypoint.step(action)
+        np.testing.assert_allclose(info_w["uav_position"], info_p["uav_position"], rtol=0, atol=2e-3)
     _, _, _, _, info_c = cartesian.step(np.array([2, 2, 0, 0, 0, 0]))  # north at v_max
     start = info_c["uav_position"]
     _, _, _, _, info_c = cartesian.step(np.array([3, 2, 0, 0, 0, 0]))  # north-west at v_max

@@ -338,6 +338,10 @@ def test_a_study_of_the_relative_observation_names_it_and_carries_it(tmp_path):
         credit="factored-slot", flight="cartesian", observation="relative", phase_logits="constant"
     )
     assert config.name == "fedpg-ap-sigmoid-factored-slot-cartesian-relative-constant-test"
+    waypoint = _config(
+        credit="factored-slot", flight="waypoint", observation="relative", phase_logits="constant"
+    )
+    assert waypoint.name == "fedpg-ap-sigmoid-factored-slot-waypoint-relative-constant-test"
     entry = {"head": "sigmoid", "credit": "factored-slot", "phase_logits": "constant", "phase_lr_scale": 40.0}
     entry.update(
         learning_rate=0.004, gamma=0.99, iw_clip=None, adam_eps=1e-5, head_gain=0.05, flight="cartesian"
