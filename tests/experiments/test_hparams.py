@@ -180,7 +180,7 @@ def test_beyond_the_paper_options_reach_the_run():
         RunSpec.from_budget("fedpg-ap", "test", phase_logits="per_user")
 
 
-def test_tuned_beyond_paper_carries_the_three_options():
+def test_tuned_beyond_paper_carries_the_four_options():
     assert hp.default_name("factored-slot") == "tuned-beyond-paper"
     settings = hp.settings_for(hp.load("tuned-beyond-paper"), "paper")
     # only FedPG-AP was tuned with the options; the other native methods take its values until theirs end
@@ -190,15 +190,16 @@ def test_tuned_beyond_paper_carries_the_three_options():
     ap_but_nodes = {k: v for k, v in settings["fedpg-ap"].items() if k != "local_learning_rate"}
     assert settings["svrpg"] == ap_but_nodes  # SVRPG has no nodes' step
     spec = RunSpec.from_budget("fedpg-ap", "paper", **settings["fedpg-ap"])
-    assert spec.env_kwargs == {"flight": "cartesian"}
-    assert (spec.credit, spec.phase_logits, spec.output_activation) == (
-        "factored-slot",
-        "constant",
-        "sigmoid",
-    )
+    assert spec.env_kwargs == {"flight": "cartesian", "observation": "relative"}
+    assert (spec.credit, spec.phase_logits, spec.output_activation) == ("factored-slot", "constant", None)
+    assert "local_learning_rate" not in settings["fedpg-ap"]  # the study's best ties the two steps
     assert 10.0 <= spec.phase_lr_scale <= 3000.0  # the study's range
     text = (ROOT / "sb3_fed" / "hparams" / "tuned-beyond-paper.yml").read_text()
     assert "tuning seeds 100/101/102" in text  # every value says where it came from
+    # the runs on the file's previous version resume on their pinned copy
+    pinned = hp.settings_for(hp.load(ROOT / "results" / "paper-beyond" / "hparams.yml"), "paper")
+    assert pinned["fedpg-ap"]["output_activation"] == "sigmoid"
+    assert pinned["fedpg-ap"]["env_kwargs"] == {"flight": "cartesian"}
 
 
 def test_the_light_copies_of_the_choices_match_the_package():

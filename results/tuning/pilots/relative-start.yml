@@ -1,0 +1,45 @@
+# The relative observation's study best (FedPG-AP, trial 6) under every native method's name: the
+# --baseline (trial 0) of the four-option studies of FedPG-NP, -FP and SVRPG (docs/tuning.md).
+SAGIN-Hotspot-v0:
+  fedpg-np:
+    head: linear
+    credit: factored-slot
+    learning_rate: 0.0007338528297475621
+    gamma: 0.9
+    iw_clip: null
+    adam_beta1: 0.5
+    adam_beta2: 0.9999
+    adam_eps: 1.8680357711025665e-08
+    head_gain: 0.6111447969124154
+    phase_lr_scale: 247.63985677353782
+    phase_logits: constant
+    flight: cartesian
+    observation: relative
+  fedpg-fp:
+    head: linear
+    credit: factored-slot
+    learning_rate: 0.0007338528297475621
+    gamma: 0.9
+    iw_clip: null
+    adam_beta1: 0.5
+    adam_beta2: 0.9999
+    adam_eps: 1.8680357711025665e-08
+    head_gain: 0.6111447969124154
+    phase_lr_scale: 247.63985677353782
+    phase_logits: constant
+    flight: cartesian
+    observation: relative
+  svrpg:
+    head: linear
+    credit: factored-slot
+    learning_rate: 0.0007338528297475621
+    gamma: 0.9
+    iw_clip: null
+    adam_beta1: 0.5
+    adam_beta2: 0.9999
+    adam_eps: 1.8680357711025665e-08
+    head_gain: 0.6111447969124154
+    phase_lr_scale: 247.63985677353782
+    phase_logits: constant
+    flight: cartesian
+    observation: relative
