@@ -1,9 +1,10 @@
 """The main job on its defaults (``make demo``): train FedPG-AP briefly, then show what it learned.
 
 1. Train FedPG-AP (paper network and batch sizes) on the default 5-hotspot federation for a
-   short budget of traces, with the shipped settings that learn in a short run
-   (``sb3_fed/hparams/tuned-factored.yml``: the paper's sigmoid head, learning rate 1e-2 and
-   factored credit, :data:`DEMO_SETTINGS`).
+   short budget of traces, with the shipped ``tuned-beyond-paper`` settings
+   (``sb3_fed/hparams/tuned-beyond-paper.yml``, :data:`DEMO_HPARAMS`: four options beyond the
+   paper, the Cartesian flight, the users' offsets from the UAV in the state, factored credit with
+   a per-slot flight baseline and one learned phase vector, with their tuned settings).
 2. Validate every node's personalised policy on its own hotspot (fresh environments, paper
    Sec. V.D) beside the random and aligned-hover reference policies.
 3. Write ``OUT/demo_training.png`` (total reward per epoch with the reference policies' validated
@@ -25,21 +26,23 @@ import gymnasium as gym
 import numpy as np
 
 from sagin_envs.baselines import AlignedHoverPolicy, RandomPolicy
-from sagin_envs.federation import make_federation
 from sagin_envs.files import atomic_path
 from sagin_envs.render import save_gif
 from sb3_fed.callbacks import EpochData, FedCallback
 from sb3_fed.evaluation import ValidationResult, model_policy, validate_federation
+from sb3_fed.experiments import hparams as hp
+from sb3_fed.experiments.grid import RunSpec
+from sb3_fed.experiments.models import build_model, make_run_federation
 from sb3_fed.fedpg import FedPG
 
-#: the demo's FedPG settings: the paper's sigmoid head (Sec. V.A), lr 1e-2 and factored credit
-#: (the pilot values of sb3_fed/hparams/tuned-factored.yml). Measured with ``make demo`` (seed 0,
-#: 4,500 traces): see ``docs/tuning.md``; the paper's estimator (credit "joint") at lr 1e-3, the
-#: stored grid's settings, ends below random in a run this short
-DEMO_SETTINGS: dict[str, Any] = {"learning_rate": 1e-2, "credit": "factored", "output_activation": "sigmoid"}
-#: docs/results.md, paper budget (30,000 traces), the stored grid's settings (linear head, lr 1e-3,
-#: joint credit), median of 5 seeds, 100 fresh environments per node, deterministic policies
-PAPER_BUDGET_RATES = {"FedPG-AP": 95.1, "random": 6.9, "aligned-hover": 962.2, "CSI oracle": 1034.7}
+#: the shipped hyperparameter file the demo trains with (its FedPG-AP entry). At the demo's 4,500
+#: traces (seed 0) it validates at about 700 kbps, where the paper's estimator at the stored grid's
+#: settings ends below random and ``tuned-factored`` near 60 kbps (docs/tuning.md, "The demo")
+DEMO_HPARAMS = "tuned-beyond-paper"
+#: docs/results.md, paper budget (30,000 traces), FedPG-AP with the same settings
+#: (``results/paper-beyond-relative``), median run of 5 seeds, 100 fresh environments per node,
+#: deterministic policies, and the references on the same environments
+PAPER_BUDGET_RATES = {"FedPG-AP": 837.3, "random": 6.9, "aligned-hover": 962.2, "CSI oracle": 1034.7}
 
 
 class EpochRecorder(FedCallback):
@@ -133,22 +136,31 @@ def run_demo(
         raise ValueError(f"traces must be a positive integer, got {traces!r}")
     out = Path(out_dir)
     start = time.perf_counter()
-    federation = make_federation(n_hotspots=n_hotspots, seed=seed, **(env_kwargs or {}))
-    settings = dict(DEMO_SETTINGS)
-    head = settings.pop("output_activation")
-    model = FedPG(
-        "HybridMlpPolicy",
-        federation,
-        personalization="adaptive",
-        policy_kwargs={"net_arch": list(net_arch), "output_activation": head},
-        seed=seed,
-        **settings,
+    fields = hp.settings_for(hp.load(DEMO_HPARAMS), "paper")["fedpg-ap"]
+    spec = RunSpec.from_budget(
+        "fedpg-ap",
+        "paper",
+        **{
+            **fields,
+            "env_kwargs": {**fields.get("env_kwargs", {}), **(env_kwargs or {})},
+            "seed": seed,
+            "federation_seed": seed,
+            "n_hotspots": n_hotspots,
+            "net_arch": tuple(net_arch),
+            "total_traces": traces,
+        },
     )
+    federation = make_run_federation(spec)
+    model = build_model(spec, federation)
     recorder = EpochRecorder()
+    options = ", ".join(
+        f"{key}={value}" for key, value in sorted(spec.env_kwargs.items()) if key in hp.ENV_KEYS
+    )
     what = (
         f"FedPG-AP on {n_hotspots} hotspots (federation seed {seed}), {traces:,} traces (paper: 30,000), "
-        f"network {'-'.join(map(str, net_arch))}, {head} head, lr {settings['learning_rate']:g}, "
-        f"{settings['credit']} credit (sb3_fed/hparams/tuned-factored.yml)"
+        f"network {'-'.join(map(str, net_arch))}, the settings of --hparams {DEMO_HPARAMS} "
+        f"(sb3_fed/hparams/{DEMO_HPARAMS}.yml: {options}, "
+        f"{spec.credit} credit, {spec.phase_logits} phases, lr {spec.learning_rate:.2g})"
     )
     if verbose:
         print(f"training {what} ...")
@@ -195,12 +207,11 @@ def run_demo(
             )
         rates = PAPER_BUDGET_RATES
         print(
-            f"this was a short run: {what}. For scale, a paper-budget run (docs/results.md: 30,000 traces, "
-            f"median of 5 seeds, 100 fresh environments per node, the stored grid's settings: linear head, "
-            f"lr 1e-3, joint credit) validates FedPG-AP at {rates['FedPG-AP']:g} kbps, against random "
-            f"{rates['random']:g}, aligned-hover {rates['aligned-hover']:g} and the CSI oracle "
-            f"{rates['CSI oracle']:g} kbps (the paper: about 725); the paper-budget grid with the tuned "
-            "settings is pending (docs/tuning.md)"
+            f"this was a short run: {what}. For scale, a paper-budget run with the same settings "
+            f"(docs/results.md: 30,000 traces, median run of 5 seeds, 100 fresh environments per node) "
+            f"validates FedPG-AP at {rates['FedPG-AP']:g} kbps, against random {rates['random']:g}, "
+            f"aligned-hover {rates['aligned-hover']:g} and the CSI oracle {rates['CSI oracle']:g} kbps "
+            "(the paper: about 725; the paper's estimator and env, untuned: 95.1)"
         )
         print("wrote " + ", ".join(str(out / name) for name in summary["files"]))
     return summary
