@@ -11,7 +11,12 @@ Usage (from the repository root, about 4 minutes on one core)::
     python results/tuning/pilots/lr_decay.py SEED FLOOR
 """
 
-import sys, time, json, torch
+import json
+import sys
+import time
+
+import torch
+
 from sb3_fed.evaluation import model_policy, validate_federation
 from sb3_fed.experiments import hparams as hp
 from sb3_fed.experiments.grid import RunSpec
