@@ -117,14 +117,18 @@ class AlignedHoverPolicy(_ReferencePolicy):
         :param obs: an observation, or a batch of them
         :return: (B, 2) in metres; the served users are the active ones, or all when none is
         """
-        uav, users, active = self._state(obs)
+        return self._offset(*self._state(obs))
+
+    @staticmethod
+    def _offset(uav: np.ndarray, users: np.ndarray, active: np.ndarray) -> np.ndarray:
+        """:meth:`centroid_offset` of a decoded state (:meth:`_state`)."""
         served = _served(active)
         centroid = (users[..., :2] * served[..., None]).sum(axis=1) / served.sum(axis=1, keepdims=True)
         return centroid - uav[:, :2]
 
     def __call__(self, obs: np.ndarray, info: dict[str, Any] | None = None) -> dict[str, np.ndarray]:
-        uav = self._state(obs)[0]
-        flight = flight_action(self.centroid_offset(obs), self.config, uav)  # capped at v_max (C3)
+        uav, users, active = self._state(obs)  # decoded once: the waypoint form needs the UAV too
+        flight = flight_action(self._offset(uav, users, active), self.config, uav)  # capped at v_max (C3)
         return self._action(flight, np.zeros((self.num_envs, self.config.n_elements)))
 
 
