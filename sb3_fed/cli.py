@@ -787,8 +787,9 @@ def build_parser() -> argparse.ArgumentParser:
         "--phase-logits",
         choices=PHASE_LOGITS,
         default="state",
-        help="the RIS phase logits (native methods): state (head outputs, the paper's network, default) or "
-        "constant (one learned vector with its own step size, searched; docs/modules/fedpg.md)",
+        help="the RIS phase logits (native methods): state (head outputs, the paper's network, default), "
+        "constant (one learned vector with its own step size, searched) or tied (that vector as a row "
+        "shared by the elements plus their offsets; docs/modules/fedpg.md)",
     )
     tune.add_argument(
         "--trials", type=positive_int, default=16, help="trials to finish (default 16, every method)"

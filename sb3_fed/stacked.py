@@ -20,7 +20,9 @@ autograd path. Parameters of the distribution that are not part of the MLP (the 
 Gaussian's ``log_std``) are differentiated by autograd together with the loss. State-independent
 head outputs (the constant ``phase_logits`` of ``FedPolicy(phase_logits="constant")``) are
 written after the Linear head's outputs in every row, and their gradient is the head
-gradient's sum over the rows.
+gradient's sum over the rows. A row tied to them (``phase_shared_logits`` of
+``phase_logits="tied"``, added to every element's logits) gets the sum of that gradient over the
+elements.
 
 The fast path applies to :class:`~sb3_fed.fedpg.policies.FedPolicy` with the default
 ``FlattenExtractor``, a ``policy_net`` of ``Linear`` layers each followed by Tanh, ReLU,
@@ -76,6 +78,8 @@ SUPPORTED_DISTRIBUTIONS = (
 EXTRA_PARAMETERS = ("log_std",)
 # State-independent head outputs, appended to the Linear head's outputs of every row.
 HEAD_CONSTANTS = ("phase_logits",)
+# Rows added to every block of a head constant: (row, constant it is tied to).
+TIED_ROWS = {"phase_shared_logits": "phase_logits"}
 
 #: ``loss_fn(head_out, extra_params) -> losses``: head outputs (N, n, P), the stacked extra
 #: parameters by name (each (N, *shape)), the loss of every node (N,).
@@ -121,7 +125,8 @@ class StackedActivations:
 
 @dataclass(frozen=True)
 class _Slot:
-    # one entry of policy.parameters(): kind "weight"/"bias" of layer `layer`, or an extra parameter `name`
+    # one entry of policy.parameters(): kind "weight"/"bias" of layer `layer`, or an "extra",
+    # "constant" or "tied" parameter `name`
     kind: str
     layer: int = -1
     name: str = ""
@@ -179,8 +184,9 @@ def _unsupported_reason(policy: nn.Module) -> str | None:
     if not isinstance(policy.action_net, nn.Linear) or policy.action_net.bias is None:
         return f"action_net is {type(policy.action_net).__name__}, not one Linear with bias"
     for name, _ in policy.named_parameters():
-        if not (name in EXTRA_PARAMETERS + HEAD_CONSTANTS or name.startswith(("policy_net.", "action_net."))):
-            return f"parameter {name!r} is neither in the MLP nor one of {EXTRA_PARAMETERS + HEAD_CONSTANTS}"
+        known = (*EXTRA_PARAMETERS, *HEAD_CONSTANTS, *TIED_ROWS)
+        if not (name in known or name.startswith(("policy_net.", "action_net."))):
+            return f"parameter {name!r} is neither in the MLP nor one of {known}"
     return None
 
 
@@ -262,6 +268,8 @@ class StackedMLP:
                 self._slots.append(_Slot("extra", name=name))
             elif name in HEAD_CONSTANTS:
                 self._slots.append(_Slot("constant", name=name))
+            elif name in TIED_ROWS:
+                self._slots.append(_Slot("tied", name=name))
             else:
                 module, kind = name.rsplit(".", 1)
                 self._slots.append(_Slot(kind, layer=module_layer[module]))
@@ -290,6 +298,10 @@ class StackedMLP:
             )
             for slot in self._slots
             if slot.kind == "constant"
+        }
+        #: the width of each row tied to a constant (it repeats over the constant's blocks)
+        self.tied_widths: dict[str, int] = {
+            slot.name: getattr(reference, slot.name).numel() for slot in self._slots if slot.kind == "tied"
         }
         #: the Linear head's outputs come first in a row of the head, then the constants
         self.linear_head_width = int(reference.action_net.out_features)
@@ -337,6 +349,7 @@ class StackedMLP:
         policies = list(policies)
         if len(policies) != self.n_nodes:
             raise ValueError(f"policies: expected {self.n_nodes} policies, got {len(policies)}")
+        tied_rows: list[tuple[int, str, th.Tensor]] = []
         with th.no_grad():
             for node, policy in enumerate(policies):
                 for slot, param in zip(self._slots, policy.parameters(), strict=True):
@@ -346,8 +359,13 @@ class StackedMLP:
                         self.biases[slot.layer][node].copy_(param)
                     elif slot.kind == "constant":
                         self.constants[slot.name][node].copy_(param.reshape(-1))
+                    elif slot.kind == "tied":
+                        tied_rows.append((node, slot.name, param))
                     else:
                         self.extras[slot.name][node].copy_(param)
+            # after every constant is in place: z[m, l] = b[m, l] + c[l]
+            for node, name, row in tied_rows:
+                self.constants[TIED_ROWS[name]][node].view(-1, row.numel()).add_(row.reshape(1, -1))
 
     # --- forward ---------------------------------------------------------------------------------
 
@@ -513,6 +531,9 @@ class StackedMLP:
                 pieces.append(grad_extras[slot.name].reshape(self.n_nodes, -1))
             elif slot.kind == "constant":
                 pieces.append(grad_constants[slot.name])
+            elif slot.kind == "tied":
+                grad = grad_constants[TIED_ROWS[slot.name]]
+                pieces.append(grad.reshape(self.n_nodes, -1, self.tied_widths[slot.name]).sum(dim=1))
             else:
                 index = 2 * slot.layer + (1 if slot.kind == "bias" else 0)
                 pieces.append(layer_grads[index].reshape(self.n_nodes, -1))

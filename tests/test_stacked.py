@@ -302,18 +302,22 @@ def test_closed_form_head_gradient_equals_autograd(output_activation):
     th.testing.assert_close(fast_losses, slow_losses, rtol=1e-5, atol=1e-6)
 
 
-def _constant_phase_policies(**kwargs) -> list[FedPolicy]:
-    policies = _policies(HYBRID, phase_logits="constant", **kwargs)
+def _constant_phase_policies(source: str = "constant", **kwargs) -> list[FedPolicy]:
+    policies = _policies(HYBRID, phase_logits=source, **kwargs)
     for node, policy in enumerate(policies):
         with th.no_grad():  # distinct phase vectors per node, so a mixed-up node shows
             policy.phase_logits.copy_(th.linspace(-1.0, 1.0, policy.phase_logits.numel()) * (node + 1))
+            if policy.phase_shared_logits is not None:
+                policy.phase_shared_logits.copy_(th.tensor([0.5, -1.0, 2.0]) * (node - 1.5))
     return policies
 
 
+@pytest.mark.parametrize("source", ["constant", "tied"])
 @pytest.mark.parametrize("output_activation", [None, "sigmoid"])
-def test_constant_phase_logits_gradients_equal_autograd(output_activation):
-    # the phases are one vector per node, appended to the head's outputs; their gradient sums the rows
-    policies = _constant_phase_policies(output_activation=output_activation)
+def test_constant_phase_logits_gradients_equal_autograd(output_activation, source):
+    # the phases are one vector per node, appended to the head's outputs; their gradient sums the
+    # rows, and the tied shared row's sums the elements' too
+    policies = _constant_phase_policies(source, output_activation=output_activation)
     assert all(StackedMLP.supports(p) for p in policies)
     traces = [_traces(p, seed=90 + n, horizon=HORIZON - n) for n, p in enumerate(policies)]
     stacked = StackedMLP(policies)
@@ -326,10 +330,15 @@ def test_constant_phase_logits_gradients_equal_autograd(output_activation):
         _assert_gradients_close(grads[node], expected)
         assert float(expected[:n_phase].abs().max()) > 0
         assert float(losses[node]) == pytest.approx(loss, rel=1e-5, abs=1e-6)
+        if source == "tied":  # next in parameters(): the shared row, whose gradient sums the elements'
+            assert names[1] == "phase_shared_logits"
+            by_element = grads[node][:n_phase].reshape(-1, 3).sum(dim=0)
+            th.testing.assert_close(grads[node][n_phase : n_phase + 3], by_element, rtol=1e-5, atol=1e-6)
 
 
-def test_constant_phase_logits_forward_equals_policy_forward():
-    policies = _constant_phase_policies()
+@pytest.mark.parametrize("source", ["constant", "tied"])
+def test_constant_phase_logits_forward_equals_policy_forward(source):
+    policies = _constant_phase_policies(source)
     stacked = StackedMLP(policies)
     obs = th.rand((N_NODES, 11, *OBS.shape), generator=th.Generator().manual_seed(1))
     head = stacked.forward(obs).head_out
@@ -338,4 +347,4 @@ def test_constant_phase_logits_forward_equals_policy_forward():
         with th.no_grad():
             flight = policy.action_net(policy.policy_net(obs[node]))
         assert th.equal(head[node, :, :4], flight)
-        assert th.equal(head[node, :, 4:], policy.phase_logits.detach().expand(11, -1))
+        assert th.equal(head[node, :, 4:], policy.phase_vector_logits().detach().expand(11, -1))

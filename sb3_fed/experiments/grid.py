@@ -116,7 +116,10 @@ PAPER_E0 = 1
 #: heads of the RIS logits (``FedPolicy(output_activation=...)``): None is the linear head
 OUTPUT_ACTIVATIONS: tuple[str | None, ...] = (None, "sigmoid")
 #: where the RIS phase logits come from (``FedPolicy(phase_logits=...)``): the head, or one vector
-PHASE_LOGITS = ("state", "constant")
+#: (``"tied"``: a row shared by the elements plus their offsets); spelled out so that runs need no torch
+PHASE_LOGITS = ("state", "constant", "tied")
+#: the sources that are one learned vector, with its own step-size multiple ``phase_lr_scale``
+PHASE_VECTORS = ("constant", "tied")
 #: the GPOMDP estimator's credit rules (``FedPG(credit=...)``, :data:`sb3_fed.credit.CREDIT_RULES`;
 #: spelled out here so that describing runs needs no torch)
 CREDITS = ("joint", "factored", "factored-slot")
@@ -393,10 +396,12 @@ class RunSpec:
     :param adam_betas: Adam's (beta1, beta2) of the policy's optimizer
     :param adam_eps: Adam's eps (default 1e-5, SB3's ``ActorCriticPolicy`` value)
     :param head_gain: orthogonal-initialisation gain of the output head (``FedPolicy(head_gain=...)``)
-    :param phase_logits: ``"state"`` (the paper's network: the phase logits are head outputs) or
-        ``"constant"`` (one learned phase vector, ``FedPolicy(phase_logits=...)``); native methods only
-    :param phase_lr_scale: the constant phase vector's step size as a multiple of ``learning_rate``
-        (``FedPolicy(phase_lr_scale=...)``), in (0, 1e4]; 1 unless ``phase_logits="constant"``
+    :param phase_logits: ``"state"`` (the paper's network: the phase logits are head outputs),
+        ``"constant"`` (one learned phase vector, ``FedPolicy(phase_logits=...)``) or ``"tied"`` (the
+        vector as a row shared by the elements plus their offsets); native methods only
+    :param phase_lr_scale: the phase vector's step size as a multiple of ``learning_rate``
+        (``FedPolicy(phase_lr_scale=...)``), in (0, 1e4]; 1 unless ``phase_logits`` is ``"constant"``
+        or ``"tied"``
     :param env_id: ``"sagin"`` (the paper's federation of ``n_hotspots`` hotspots) or
         ``"CartPole-v1"`` (``n_hotspots`` identical CartPole nodes, FedPG-BR's benchmark: FedPG's
         ``"MlpPolicy"`` with ReLU and ``inner_loop="fedpg_br"``; FedPG methods only, no ``env_kwargs``)
@@ -585,9 +590,9 @@ class RunSpec:
         set_(self, "head_gain", check_float("head_gain", self.head_gain, 0.0, 100.0, low_open=True))
         check_choice("phase_logits", self.phase_logits, PHASE_LOGITS, "sources")
         scale = check_float("phase_lr_scale", self.phase_lr_scale, 0.0, 1e4, low_open=True)
-        if scale != 1.0 and self.phase_logits != "constant":
+        if scale != 1.0 and self.phase_logits not in PHASE_VECTORS:
             raise ValueError(
-                f"phase_lr_scale={self.phase_lr_scale!r} needs phase_logits='constant' (the state-dependent "
+                f"phase_lr_scale={self.phase_lr_scale!r} needs phase_logits in {PHASE_VECTORS} (the state-dependent "
                 "phase logits share the head's step size)"
             )
         set_(self, "phase_lr_scale", scale)

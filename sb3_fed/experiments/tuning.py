@@ -55,7 +55,15 @@ from sagin_envs.files import atomic_path
 from sb3_fed.common.checks import check_choice, check_float, check_int, check_positive_int
 from sb3_fed.common.constants import PAPER_THRESHOLDS
 from sb3_fed.experiments import hparams as hp
-from sb3_fed.experiments.grid import CREDITS, METHODS, PHASE_LOGITS, RELATIVE_THRESHOLDS, RunSpec, get_budget
+from sb3_fed.experiments.grid import (
+    CREDITS,
+    METHODS,
+    PHASE_LOGITS,
+    PHASE_VECTORS,
+    RELATIVE_THRESHOLDS,
+    RunSpec,
+    get_budget,
+)
 
 #: the tuning federations and training seeds (the evaluation grid uses seeds 0-4, more from 5)
 TUNING_SEEDS = (100, 101, 102)
@@ -90,9 +98,10 @@ class StudyConfig:
         paper, ``SystemConfig(flight=...)``); every method
     :param observation: what the env's state holds, ``"paper"`` or ``"relative"`` (beyond the
         paper, ``SystemConfig(observation=...)``); every method
-    :param phase_logits: ``"state"`` (the paper's network) or ``"constant"`` (one learned phase
-        vector, ``FedPolicy(phase_logits=...)``; its step-size multiple ``phase_lr_scale`` is then
-        searched); native methods only
+    :param phase_logits: ``"state"`` (the paper's network), ``"constant"`` (one learned phase
+        vector, ``FedPolicy(phase_logits=...)``) or ``"tied"`` (that vector as a row shared by the
+        elements plus their offsets); with a vector its step-size multiple ``phase_lr_scale`` is
+        searched; native methods only
     :param seeds: tuning seeds (federation and training seed), all >= :data:`FIRST_TUNING_SEED`
     :param n_trials: trials to finish (complete or pruned), the same for every method
     :param eval_every: traces between periodic validations (default: a sixth of the budget)
@@ -165,10 +174,10 @@ class StudyConfig:
     @property
     def name(self) -> str:
         """The study's name and folder:
-        ``METHOD[-HEAD-CREDIT][-cartesian|-waypoint][-relative][-constant]-BUDGET``."""
+        ``METHOD[-HEAD-CREDIT][-cartesian|-waypoint][-relative][-constant|-tied]-BUDGET``."""
         parts = [self.method] + ([self.head, self.credit] if self.head else [])
         parts += [self.flight] * (self.flight != "polar") + ["relative"] * (self.observation == "relative")
-        parts += ["constant"] * (self.phase_logits == "constant")
+        parts += [self.phase_logits] * (self.phase_logits != "state")
         return "-".join(str(p) for p in [*parts, get_budget(self.budget).name])
 
     @property
@@ -202,7 +211,7 @@ def sample_params(trial: Any, config: StudyConfig) -> dict[str, Any]:
 
     Native methods: the master's step size, the nodes' (tied or separate; FedPG methods), gamma,
     the importance-weight truncation, Adam's beta1, beta2 and eps, the head's initial gain, and
-    with ``phase_logits="constant"`` the phase vector's step-size multiple.
+    with a phase vector (``phase_logits="constant"`` or ``"tied"``) its step-size multiple.
     Local learners (PPO / A2C): their step size, gamma, entropy coefficient, GAE lambda and (PPO)
     clip range. The names are the hyperparameter file's keys (:data:`~sb3_fed.experiments.hparams.KEYS`),
     except ``lr_mode`` and ``iw_clip_off``.
@@ -230,7 +239,7 @@ def sample_params(trial: Any, config: StudyConfig) -> dict[str, Any]:
     trial.suggest_categorical("adam_beta2", list(_BETA2S))
     trial.suggest_float("adam_eps", *_ADAM_EPS, log=True)
     trial.suggest_float("head_gain", *_HEAD_GAIN, log=True)
-    if config.phase_logits == "constant":
+    if config.phase_logits in PHASE_VECTORS:
         trial.suggest_float("phase_lr_scale", *_PHASE_LR_SCALE, log=True)
     return dict(trial.params)
 
@@ -287,7 +296,7 @@ def baseline_params(
         params["adam_beta1"], params["adam_beta2"] = spec.adam_betas
         params["adam_eps"] = spec.adam_eps
         params["head_gain"] = spec.head_gain
-        if config.phase_logits == "constant":
+        if config.phase_logits in PHASE_VECTORS:
             params["phase_lr_scale"] = spec.phase_lr_scale
         floats = {"learning_rate": _STEP_SIZE, "local_learning_rate": _STEP_SIZE, "iw_clip": _IW_CLIP,
                   "adam_eps": _ADAM_EPS, "head_gain": _HEAD_GAIN, "phase_lr_scale": _PHASE_LR_SCALE}  # fmt: skip

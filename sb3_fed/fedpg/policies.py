@@ -38,8 +38,13 @@ from sb3_fed.distributions import (
 
 #: the paper's hidden layers (Sec. V.A), FedPolicy's default ``net_arch`` (also for ``net_arch=None``)
 DEFAULT_NET_ARCH = (1024, 512, 256)
-#: where the RIS phase logits come from: ``"state"`` (the head, the paper) or ``"constant"``
-PHASE_LOGITS = ("state", "constant")
+#: where the RIS phase logits come from: ``"state"`` (the head, the paper), ``"constant"`` (one
+#: learned vector) or ``"tied"`` (one learned vector: a row shared by the elements plus their own offsets)
+PHASE_LOGITS = ("state", "constant", "tied")
+#: the phase-logit sources that are learned vectors, not head outputs
+PHASE_VECTORS = ("constant", "tied")
+#: the parameters of a learned phase vector (the offsets, then the shared row of ``"tied"``)
+PHASE_PARAMETERS = ("phase_logits", "phase_shared_logits")
 
 
 class HybridActionBatch(list):
@@ -143,11 +148,18 @@ class FedPolicy(BasePolicy):
         optimal in every state; under ``los="upa"`` the best phases depend on the geometry, which a
         constant vector cannot follow. It starts at 0 (uniform phases) and belongs to the head's
         layer of the partition (:meth:`layer_groups`).
+        ``"tied"`` (beyond the paper): the same vector, written z[m, l] = c[l] + b[m, l] with one
+        row ``phase_shared_logits`` c of C logits shared by the M elements and each element's
+        offsets ``phase_logits`` b (both start at 0). The gradient of c sums the M elements'
+        gradients, so c learns from the whole array's gain, where each b[m] learns from its
+        element's 1/M share of it. With the all-ones line of sight, equal phases are optimal and c
+        finds them; b lets an element depart from the shared row.
     :param phase_lr_scale: The step size of the constant phase logits, as a multiple of the
         schedule's (an optimizer group with ``lr_scale``, :mod:`sb3_fed.common.step_sizes`): one
         vector gets one gradient entry per slot of the batch, summed, while Adam's step does not
         grow with it, so at the network's step size it barely moves in the paper's budget. Must be
-        finite and > 0; other than 1 only with ``phase_logits="constant"``.
+        finite and > 0; other than 1 only with ``phase_logits="constant"`` or ``"tied"`` (both of
+        whose vectors take it).
     :param features_extractor_class: Features extractor to use.
     :param features_extractor_kwargs: Keyword arguments to pass to the features extractor.
     :param normalize_images: Whether to normalize images or not, dividing by 255.0 (True by default).
@@ -182,9 +194,9 @@ class FedPolicy(BasePolicy):
             or not 0 < phase_lr_scale < np.inf
         ):
             raise ValueError(f"phase_lr_scale must be a finite number > 0, got {phase_lr_scale!r}")
-        if phase_lr_scale != 1 and phase_logits != "constant":
+        if phase_lr_scale != 1 and phase_logits not in PHASE_VECTORS:
             raise ValueError(
-                f"phase_lr_scale={phase_lr_scale!r} needs phase_logits='constant' (the state-dependent "
+                f"phase_lr_scale={phase_lr_scale!r} needs phase_logits in {PHASE_VECTORS} (the state-dependent "
                 "phase logits share the head's step size)"
             )
         if (
@@ -252,14 +264,19 @@ class FedPolicy(BasePolicy):
 
         self.log_std: nn.Parameter | None = None
         self.phase_logits: nn.Parameter | None = None
+        self.phase_shared_logits: nn.Parameter | None = None
         if isinstance(self.action_dist, DiagGaussianDistribution):
             self.action_net, self.log_std = self.action_dist.proba_distribution_net(latent_dim=in_dim)
-        elif isinstance(self.action_dist, HybridDistribution) and self.phase_logits_source == "constant":
+        elif isinstance(self.action_dist, HybridDistribution) and self.phase_logits_source in PHASE_VECTORS:
             # the head gives the Betas only; the phases are one vector, like log_std
             self.action_net = nn.Linear(in_dim, 2 * self.action_dist.flight_dim)
             self.phase_logits = nn.Parameter(
                 th.zeros(self.action_dist.n_elements * self.action_dist.n_levels), requires_grad=True
             )
+            if self.phase_logits_source == "tied":
+                self.phase_shared_logits = nn.Parameter(
+                    th.zeros(self.action_dist.n_levels), requires_grad=True
+                )
         elif isinstance(
             self.action_dist,
             HybridDistribution
@@ -283,11 +300,12 @@ class FedPolicy(BasePolicy):
         rate = lr_schedule(1)
         groups: Any = self.parameters()
         if self.phase_logits is not None:
-            others = [p for name, p in self.named_parameters() if name != "phase_logits"]
+            others = [p for name, p in self.named_parameters() if name not in PHASE_PARAMETERS]
+            phases = [p for name, p in self.named_parameters() if name in PHASE_PARAMETERS]
             groups = [
                 {"params": others, "lr": rate, LR_SCALE: 1.0},
                 {
-                    "params": [self.phase_logits],
+                    "params": phases,
                     "lr": rate * self.phase_lr_scale,
                     LR_SCALE: self.phase_lr_scale,
                 },
@@ -316,14 +334,27 @@ class FedPolicy(BasePolicy):
 
     # --- distribution -------------------------------------------------------------------
 
+    def phase_vector_logits(self) -> th.Tensor | None:
+        """
+        The state-independent phase logits z (M x C, element by element), or None when the head
+        gives them (``phase_logits="state"``): ``phase_logits`` itself, or with ``"tied"``
+        z[m, l] = c[l] + b[m, l] (the shared row ``phase_shared_logits`` plus the offsets ``phase_logits``).
+
+        :return: Shape (M * C,), differentiable, or None.
+        """
+        if self.phase_logits is None or self.phase_shared_logits is None:
+            return self.phase_logits
+        return self.phase_logits + self.phase_shared_logits.repeat(self.action_dist.n_elements)
+
     def _get_action_dist_from_latent(self, latent_pi: th.Tensor) -> Distribution:
         """
         :param latent_pi: Output of the last hidden layer.
         :return: The action distribution, parametrised.
         """
         params = self.action_net(latent_pi)
-        if self.phase_logits is not None:
-            params = th.cat([params, self.phase_logits.expand(*params.shape[:-1], -1)], dim=-1)
+        phases = self.phase_vector_logits()
+        if phases is not None:
+            params = th.cat([params, phases.expand(*params.shape[:-1], -1)], dim=-1)
         if isinstance(self.action_dist, DiagGaussianDistribution):
             return self.action_dist.proba_distribution(params, self.log_std)
         return self.action_dist.proba_distribution(params)
@@ -468,7 +499,7 @@ class FedPolicy(BasePolicy):
         Group z < Z - 1 holds hidden layer z (its Linear weight and bias, and any parameters of
         the modules that follow it before the next Linear); group 0 also holds the features
         extractor's parameters. Group Z - 1 holds every output head (``action_net`` and, for
-        Box actions, ``log_std``; the constant ``phase_logits``), so the heads always move together. Every parameter of
+        Box actions, ``log_std``; the phase vector's ``phase_logits`` and ``phase_shared_logits``), so the heads always move together. Every parameter of
         ``named_parameters()`` is in exactly one group, in ``named_parameters()`` order.
 
         :return: ``Z`` lists of parameter names.
@@ -482,7 +513,7 @@ class FedPolicy(BasePolicy):
 
         groups: list[list[str]] = [[] for _ in range(self.n_layers)]
         for name, _ in self.named_parameters():
-            if name in ("log_std", "phase_logits"):
+            if name == "log_std" or name in PHASE_PARAMETERS:
                 groups[-1].append(name)
                 continue
             prefix = name.rsplit(".", 1)[0]
@@ -539,6 +570,8 @@ policy_aliases: dict[str, type[BasePolicy]] = {
 __all__ = [
     "DEFAULT_NET_ARCH",
     "PHASE_LOGITS",
+    "PHASE_PARAMETERS",
+    "PHASE_VECTORS",
     "FedPolicy",
     "HybridActionBatch",
     "HybridMlpPolicy",

@@ -182,6 +182,30 @@ def test_simulation_matches_in_process_fedpg_exactly(tmp_path):
     assert [[int(row[f"partition_node_{n}"]) for n in range(3)] for row in run.metrics] == epochs.partitions
 
 
+def test_the_options_beyond_the_paper_run_on_flower_as_in_process(tmp_path):
+    # the nodes build the spec's policy (linear head, its gain, the tied phase vector, Adam's
+    # settings) and the env's options, so the server's state matches the in-process run bit for bit
+    from sb3_fed.distributed.flower.server_app import build_federated_model
+
+    spec = SPEC.replace(
+        credit="factored-slot",
+        head_gain=0.5,
+        phase_logits="tied",
+        phase_lr_scale=50.0,
+        adam_betas=(0.5, 0.999),
+        env_kwargs={**SPEC.env_kwargs, "flight": "cartesian", "observation": "relative"},
+    )
+    run = run_flower_simulation(spec, num_supernodes=3, output_dir=tmp_path, num_rounds=2)
+    assert run.missing == {}
+    server = run.load_model()
+    reference = build_federated_model(spec, make_run_federation(spec))
+    reference.learn(total_traces=spec.total_traces, callback=_Epochs(2))
+    assert server.policy.phase_logits_source == "tied" and server._n_epochs == reference._n_epochs == 2
+    assert float(server.policy.phase_shared_logits.detach().abs().max()) > 0
+    for (name, a), (_, b) in zip(server.policy.state_dict().items(), reference.policy.state_dict().items()):
+        assert th.equal(a, b), name
+
+
 def test_a_client_that_drops_out_for_a_round_does_not_stop_the_server(tmp_path, caplog):
     LOGGER.addHandler(
         caplog.handler

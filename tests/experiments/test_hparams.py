@@ -69,6 +69,7 @@ def test_new_fields_change_the_hash_only_when_set():
         {"credit": "factored-slot"},
         {"phase_logits": "constant"},
         {"phase_logits": "constant", "phase_lr_scale": 300.0},
+        {"phase_logits": "tied", "phase_lr_scale": 300.0},
         {"env_kwargs": {**base.env_kwargs, "flight": "cartesian"}},
         {"env_kwargs": {**base.env_kwargs, "observation": "relative"}},
     ):
@@ -174,7 +175,9 @@ def test_beyond_the_paper_options_reach_the_run():
         "ppo-local", "test", **hp.spec_settings({"flight": "cartesian"}, "ppo-local", "test")
     )
     assert learner.env_kwargs["flight"] == "cartesian" and "flight" not in learner.local_learner_kwargs
-    with pytest.raises(ValueError, match=r"phase_lr_scale=300\.0 needs phase_logits=.constant."):
+    with pytest.raises(
+        ValueError, match=r"phase_lr_scale=300\.0 needs phase_logits in \('constant', 'tied'\)"
+    ):
         RunSpec.from_budget("fedpg-ap", "test", phase_lr_scale=300.0)
     with pytest.raises(ValueError, match="phase_logits"):
         RunSpec.from_budget("fedpg-ap", "test", phase_logits="per_user")

@@ -277,19 +277,20 @@ def test_resumes_after_the_process_is_killed(tmp_path):
         assert (trial.number in retried_numbers) == bool(trial.user_attrs.get("sampled"))
 
 
-def test_study_of_the_options_beyond_the_paper_searches_the_phase_step(tmp_path):
-    config = _config(credit="factored-slot", flight="cartesian", phase_logits="constant", n_trials=1)
-    assert config.name == "fedpg-ap-sigmoid-factored-slot-cartesian-constant-test"
+@pytest.mark.parametrize("source", ["constant", "tied"])
+def test_study_of_the_options_beyond_the_paper_searches_the_phase_step(tmp_path, source):
+    config = _config(credit="factored-slot", flight="cartesian", phase_logits=source, n_trials=1)
+    assert config.name == f"fedpg-ap-sigmoid-factored-slot-cartesian-{source}-test"
     summary = run_study(config, tmp_path, progress=False)
     assert summary["trials"] == {"COMPLETE": 1}
     trial = load_study(config, tmp_path / config.name).trials[0]
     assert 10.0 <= trial.params["phase_lr_scale"] <= 3000.0
     spec = trial_spec(config, trial.params, "x", 100)
     assert spec.env_kwargs["flight"] == "cartesian" and spec.credit == "factored-slot"
-    assert (spec.phase_logits, spec.phase_lr_scale) == ("constant", trial.params["phase_lr_scale"])
+    assert (spec.phase_logits, spec.phase_lr_scale) == (source, trial.params["phase_lr_scale"])
     # the best file carries the options, so `--hparams PATH` trains the same policy
     fields = hp.settings_for(hp.load(summary["hparams_file"]), "test")["fedpg-ap"]
-    assert fields["env_kwargs"]["flight"] == "cartesian" and fields["phase_logits"] == "constant"
+    assert fields["env_kwargs"]["flight"] == "cartesian" and fields["phase_logits"] == source
 
 
 def test_a_study_begun_before_the_options_resumes_at_their_defaults(tmp_path):

@@ -1,4 +1,4 @@
-"""FedPolicy(phase_logits="constant", phase_lr_scale=...): one learned phase vector with its own step size."""
+"""FedPolicy(phase_logits="constant" | "tied", phase_lr_scale=...): one learned phase vector with its own step size."""
 
 from __future__ import annotations
 
@@ -25,7 +25,8 @@ SMALL = dict(n_users=2, n_elements=M, phase_levels=C, horizon=3)
 def _policy(**kwargs) -> FedPolicy:
     th.manual_seed(0)
     kwargs.setdefault("net_arch", [16, 8])
-    return FedPolicy(OBS, HYBRID, lambda _: 1e-3, phase_logits="constant", **kwargs)
+    kwargs.setdefault("phase_logits", "constant")
+    return FedPolicy(OBS, HYBRID, lambda _: 1e-3, **kwargs)
 
 
 def test_the_phases_are_one_vector_that_does_not_read_the_state():
@@ -78,7 +79,7 @@ def test_own_step_size_is_a_multiple_that_survives_the_schedule():
     [
         (
             dict(phase_logits="per_element"),
-            r"phase_logits must be one of \('state', 'constant'\), got 'per_element'",
+            r"phase_logits must be one of \('state', 'constant', 'tied'\), got 'per_element'",
         ),
         (
             dict(phase_logits="constant", phase_lr_scale=0.0),
@@ -88,7 +89,7 @@ def test_own_step_size_is_a_multiple_that_survives_the_schedule():
             dict(phase_logits="constant", phase_lr_scale=float("inf")),
             "phase_lr_scale must be a finite number > 0",
         ),
-        (dict(phase_lr_scale=10.0), "phase_lr_scale=10.0 needs phase_logits='constant'"),
+        (dict(phase_lr_scale=10.0), r"phase_lr_scale=10.0 needs phase_logits in \('constant', 'tied'\)"),
     ],
 )
 def test_bad_input_names_the_parameter(kwargs, match):
@@ -101,8 +102,8 @@ def test_constant_phases_need_the_hybrid_action():
         FedPolicy(OBS, spaces.Discrete(2), lambda _: 1e-3, phase_logits="constant")
 
 
-def _model(**kwargs) -> FedPG:
-    policy_kwargs = dict(net_arch=[16, 8], phase_logits="constant", phase_lr_scale=30.0)
+def _model(source: str = "constant", **kwargs) -> FedPG:
+    policy_kwargs = dict(net_arch=[16, 8], phase_logits=source, phase_lr_scale=30.0)
     return FedPG(
         "HybridMlpPolicy",
         sagin_envs.make_federation(2, seed=0, **SMALL),
@@ -115,19 +116,20 @@ def _model(**kwargs) -> FedPG:
     )
 
 
-def test_fedpg_trains_the_vector_at_its_step_and_save_load_continues_exactly():
-    model = _model(credit="factored")
-    start = model.policy.phase_logits.detach().clone()
+@pytest.mark.parametrize("source", ["constant", "tied"])
+def test_fedpg_trains_the_vector_at_its_step_and_save_load_continues_exactly(source):
+    model = _model(source, credit="factored")
+    start = model.policy.phase_vector_logits().detach().clone()
     model.learn(total_traces=24)
     groups = model.policy.optimizer.param_groups
     assert [group["lr"] for group in groups] == [1e-3, pytest.approx(3e-2)]
     # a few Adam steps of about 3e-2 each: far beyond what the shared 1e-3 could move
-    assert float((model.policy.phase_logits.detach() - start).abs().max()) > 2e-2
+    assert float((model.policy.phase_vector_logits().detach() - start).abs().max()) > 2e-2
     buffer = io.BytesIO()
     model.save(buffer)
     buffer.seek(0)
     loaded = FedPG.load(buffer, env=sagin_envs.make_federation(2, seed=0, **SMALL))
-    assert loaded.policy.phase_logits_source == "constant" and loaded.policy.phase_lr_scale == 30.0
+    assert loaded.policy.phase_logits_source == source and loaded.policy.phase_lr_scale == 30.0
     model.learn(total_traces=16, reset_num_timesteps=False)
     loaded.learn(total_traces=16, reset_num_timesteps=False)
     for x, y in zip(model.policy.parameters(), loaded.policy.parameters()):
@@ -181,3 +183,40 @@ def test_the_head_gradient_computes_the_constant_phases_once_and_gives_the_same(
         plain = hybrid_head_gradient(stacked.action_dist, head, actions, coefficients)
         once = hybrid_head_gradient(stacked.action_dist, head, actions, coefficients, constant_logits=True)
         assert th.equal(plain[0], once[0]) and th.equal(plain[1], once[1])
+
+
+def test_tied_vector_is_a_shared_row_plus_each_elements_offsets():
+    policy = _policy(phase_logits="tied", phase_lr_scale=20.0)
+    assert tuple(policy.phase_logits.shape) == (M * C,) and tuple(policy.phase_shared_logits.shape) == (C,)
+    assert {"phase_logits", "phase_shared_logits"} <= set(policy.layer_groups()[-1])
+    # both take the phase vector's step size
+    phase_group = policy.optimizer.param_groups[1]
+    assert phase_group[LR_SCALE] == 20.0
+    assert {id(p) for p in phase_group["params"]} == {id(policy.phase_logits), id(policy.phase_shared_logits)}
+    obs = th.rand(5, 5, generator=th.Generator().manual_seed(3))
+    with th.no_grad():
+        th.testing.assert_close(
+            policy.get_distribution(obs).ris_dist.log_probs.exp(), th.full((5, M, C), 1.0 / C)
+        )  # starts uniform
+        policy.phase_logits.copy_(th.arange(M * C, dtype=th.float32) / 10)
+        policy.phase_shared_logits.copy_(th.tensor([1.0, -2.0, 0.5]))
+        z = policy.phase_vector_logits().reshape(M, C)
+        # z[m, l] = c[l] + b[m, l], by hand for element 2
+        th.testing.assert_close(z[2], th.tensor([0.6 + 1.0, 0.7 - 2.0, 0.8 + 0.5]))
+        logits = th.log_softmax(z, dim=-1).expand(5, -1, -1)
+        th.testing.assert_close(policy.get_distribution(obs).ris_dist.log_probs, logits)
+    # the shared row's gradient is the sum of the elements' gradients
+    actions, _ = policy(obs)
+    policy.log_prob(obs, actions).sum().backward()
+    by_element = policy.phase_logits.grad.reshape(M, C).sum(dim=0)
+    th.testing.assert_close(policy.phase_shared_logits.grad, by_element, rtol=1e-6, atol=1e-7)
+    assert float(by_element.abs().max()) > 0
+
+
+def test_a_shared_row_that_favours_one_level_makes_every_element_play_it():
+    # the point of tying: one row moves all M elements (offsets at 0)
+    policy = _policy(phase_logits="tied")
+    with th.no_grad():
+        policy.phase_shared_logits.copy_(th.tensor([0.0, 8.0, 0.0]))
+        actions, _ = policy.predict(np.zeros(5, dtype=np.float32), deterministic=True)
+    np.testing.assert_array_equal(actions["ris"], np.ones(M))

@@ -43,6 +43,7 @@ from sb3_fed.distributed.flower.records import (
     statistics_to_record,
     tensor_to_record,
 )
+from sb3_fed.experiments.models import policy_kwargs
 from sb3_fed.experiments.runner import make_run_federation
 from sb3_fed.faults import Crash, Fault, RandomActionPolicy
 from sb3_fed.fedpg.policies import FedPolicy, policy_aliases
@@ -131,13 +132,14 @@ class UAVNode:
         self.env = single  # kept for what the env declares (the factored credit's action_dynamics)
 
     def make_policy(self, learning_rate: float) -> FedPolicy:
-        """A policy of the run's architecture (as ``build_model`` makes it), on the CPU."""
+        """A policy of the run's architecture (as ``build_model`` makes it: the spec's network, head,
+        phase vector and optimizer settings), on the CPU."""
         policy_class = policy_aliases[POLICY]
         policy = policy_class(
             self.observation_space,
             self.action_space,
             lambda _: learning_rate,
-            net_arch=list(self.settings.spec.net_arch),
+            **policy_kwargs(self.settings.spec),
         )
         return policy.to("cpu")  # type: ignore[return-value]
 
