@@ -402,6 +402,9 @@ class RunSpec:
     :param phase_lr_scale: the phase vector's step size as a multiple of ``learning_rate``
         (``FedPolicy(phase_lr_scale=...)``), in (0, 1e4]; 1 unless ``phase_logits`` is ``"constant"``
         or ``"tied"``
+    :param lr_floor: the step sizes (master's, nodes', the phase vector's) decay linearly over the
+        run from ``learning_rate`` to ``lr_floor x learning_rate`` (SB3's ``LinearSchedule`` on the
+        progress remaining), in (0, 1]; 1: constant (the paper's ``eta``). Native methods only
     :param env_id: ``"sagin"`` (the paper's federation of ``n_hotspots`` hotspots) or
         ``"CartPole-v1"`` (``n_hotspots`` identical CartPole nodes, FedPG-BR's benchmark: FedPG's
         ``"MlpPolicy"`` with ReLU and ``inner_loop="fedpg_br"``; FedPG methods only, no ``env_kwargs``)
@@ -453,6 +456,7 @@ class RunSpec:
     head_gain: float = 0.01
     phase_logits: str = "state"
     phase_lr_scale: float = 1.0
+    lr_floor: float = 1.0
     env_id: str = "sagin"
     aggregation: str = "mean"
     faults: tuple[tuple[int, str], ...] = ()
@@ -478,6 +482,7 @@ class RunSpec:
         "head_gain": 0.01,
         "phase_logits": "state",
         "phase_lr_scale": 1.0,
+        "lr_floor": 1.0,
         "env_id": "sagin",
         "aggregation": "mean",
         "faults": (),
@@ -496,6 +501,7 @@ class RunSpec:
         "head_gain",
         "phase_logits",
         "phase_lr_scale",
+        "lr_floor",
     )
     #: of :data:`LATER_FIELDS`, those of FedPG's server and federation (not SVRPG's, not a local learner's)
     FEDPG_FIELDS = ("env_id", "aggregation", "faults", "greedy_eval_every")
@@ -596,6 +602,7 @@ class RunSpec:
                 "phase logits share the head's step size)"
             )
         set_(self, "phase_lr_scale", scale)
+        set_(self, "lr_floor", check_float("lr_floor", self.lr_floor, 0.0, 1.0, low_open=True))
         if self.uses_local_learner:
             changed = [name for name in self.NATIVE_FIELDS if getattr(self, name) != self.LATER_FIELDS[name]]
             if changed:

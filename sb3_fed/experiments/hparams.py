@@ -126,6 +126,9 @@ KEYS: dict[str, Key] = {
     "phase_lr_scale": Key(
         NATIVE, 0.0, 1e4, low_open=True, doc="step size of the phase vector, x learning_rate"
     ),
+    "lr_floor": Key(
+        NATIVE, 0.0, 1.0, low_open=True, doc="the step sizes decay linearly to lr_floor x theirs"
+    ),
     "flight": Key("any", choices=FLIGHT_MODELS, doc="the env's flight action (SystemConfig(flight=...))"),
     "observation": Key(
         "any", choices=OBSERVATIONS, doc="what the env's state holds (SystemConfig(observation=...))"

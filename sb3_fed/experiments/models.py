@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 import stable_baselines3
+from stable_baselines3.common.utils import LinearSchedule
 from torch import nn
 
 from sagin_envs.federation import make_federation
@@ -74,7 +75,7 @@ def build_model(
     common: dict[str, Any] = dict(
         local_batch=spec.local_batch,
         master_batch=spec.master_batch,
-        learning_rate=spec.learning_rate,
+        learning_rate=step_size(spec, spec.learning_rate),
         gamma=spec.gamma,
         policy_kwargs=policy_kwargs(spec),
         seed=spec.seed,
@@ -84,7 +85,7 @@ def build_model(
     if learner is None:  # the native estimator's settings (a RunSpec refuses them with a local learner)
         common.update(credit=spec.credit, iw_clip=spec.iw_clip)
         if spec.local_learning_rate is not None:
-            settings["local_learning_rate"] = spec.local_learning_rate
+            settings["local_learning_rate"] = step_size(spec, spec.local_learning_rate)
     cls = model_class(spec.method)
     if spec.method == "svrpg":
         return cls("HybridMlpPolicy", federation, **common)
@@ -144,6 +145,18 @@ def make_model(
         settings = entries[method]
     spec = RunSpec.from_budget(method, budget, **settings, seed=seed, federation_seed=federation_seed)
     return build_model(spec, verbose=verbose)
+
+
+def step_size(spec: RunSpec, rate: float) -> float | LinearSchedule:
+    """A step size of ``spec``'s model: ``rate``, or with ``lr_floor < 1`` SB3's linear schedule
+    from ``rate`` (progress remaining 1) to ``lr_floor x rate`` (progress remaining 0).
+
+    :param spec: the run
+    :param rate: its initial step size (``learning_rate`` or ``local_learning_rate``)
+    """
+    if spec.lr_floor == 1.0:
+        return rate  # a float, as the runs before ``lr_floor`` were built
+    return LinearSchedule(rate, spec.lr_floor * rate, 1.0)
 
 
 def policy_kwargs(spec: RunSpec) -> dict[str, Any]:

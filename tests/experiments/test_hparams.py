@@ -70,6 +70,7 @@ def test_new_fields_change_the_hash_only_when_set():
         {"phase_logits": "constant"},
         {"phase_logits": "constant", "phase_lr_scale": 300.0},
         {"phase_logits": "tied", "phase_lr_scale": 300.0},
+        {"lr_floor": 0.1},
         {"env_kwargs": {**base.env_kwargs, "flight": "cartesian"}},
         {"env_kwargs": {**base.env_kwargs, "observation": "relative"}},
     ):

@@ -61,3 +61,35 @@ def test_make_model_refuses_a_file_without_the_entry_and_unknown_methods(tmp_pat
         make_model("fedpg-ap", "tuned-beyond-paper", budget="test")
     with pytest.raises(ValueError, match="method must be one of"):
         make_model("fedpg-xx")
+
+
+@pytest.mark.parametrize("method", ["fedpg-ap", "svrpg"])
+def test_lr_floor_decays_every_step_size_linearly_and_survives_save_load(tmp_path, method):
+    spec = RunSpec.from_budget(
+        method, "test", learning_rate=0.004, lr_floor=0.25, phase_logits="tied", phase_lr_scale=10.0
+    )
+    model = build_model(spec)
+    assert model.lr_schedule(1.0) == pytest.approx(0.004) and model.lr_schedule(0.0) == pytest.approx(1e-3)
+    assert model.lr_schedule(0.5) == pytest.approx(0.0025)
+    model.learn(total_traces=spec.total_traces)
+    # the last epoch stepped at its progress remaining (between 0 and 1), the phase vector at 10 x that
+    groups = model.policy.optimizer.param_groups
+    rate = groups[0]["lr"]
+    assert 1e-3 < rate < 0.004 and groups[1]["lr"] == pytest.approx(10 * rate)
+    assert model._current_progress_remaining == 0.0 and model.lr_schedule(0.0) == pytest.approx(1e-3)
+    model.save(tmp_path / "model.zip")
+    loaded = type(model).load(tmp_path / "model.zip")
+    assert loaded.lr_schedule(0.0) == pytest.approx(1e-3)
+    # the default builds a float step size, as every stored run was built
+    assert (
+        build_model(RunSpec.from_budget(method, "test")).learning_rate
+        == RunSpec.from_budget(method, "test").learning_rate
+    )
+
+
+def test_lr_floor_bad_values_and_local_learners_are_refused():
+    for value in (0.0, 1.5, -0.1):
+        with pytest.raises(ValueError, match="lr_floor"):
+            RunSpec.from_budget("fedpg-ap", "test", lr_floor=value)
+    with pytest.raises(ValueError, match="lr_floor"):
+        RunSpec.from_budget("ppo-local", "test", lr_floor=0.5)
