@@ -184,7 +184,7 @@ def test_beyond_the_paper_options_reach_the_run():
         RunSpec.from_budget("fedpg-ap", "test", phase_logits="per_user")
 
 
-def test_tuned_beyond_paper_carries_the_four_options():
+def test_tuned_beyond_paper_carries_the_options():
     assert hp.default_name("factored-slot") == "tuned-beyond-paper"
     settings = hp.settings_for(hp.load("tuned-beyond-paper"), "paper")
     # only FedPG-AP was tuned with the options; the other native methods take its values until theirs end
@@ -195,7 +195,8 @@ def test_tuned_beyond_paper_carries_the_four_options():
     assert settings["svrpg"] == ap_but_nodes  # SVRPG has no nodes' step
     spec = RunSpec.from_budget("fedpg-ap", "paper", **settings["fedpg-ap"])
     assert spec.env_kwargs == {"flight": "cartesian", "observation": "relative"}
-    assert (spec.credit, spec.phase_logits, spec.output_activation) == ("factored-slot", "constant", None)
+    assert (spec.credit, spec.phase_logits, spec.output_activation) == ("factored-slot", "tied", None)
+    assert spec.lr_floor == 0.1
     assert "local_learning_rate" not in settings["fedpg-ap"]  # the study's best ties the two steps
     assert 10.0 <= spec.phase_lr_scale <= 3000.0  # the study's range
     text = (ROOT / "sb3_fed" / "hparams" / "tuned-beyond-paper.yml").read_text()
@@ -204,13 +205,18 @@ def test_tuned_beyond_paper_carries_the_four_options():
     pinned = hp.settings_for(hp.load(ROOT / "results" / "paper-beyond" / "hparams.yml"), "paper")
     assert pinned["fedpg-ap"]["output_activation"] == "sigmoid"
     assert pinned["fedpg-ap"]["env_kwargs"] == {"flight": "cartesian"}
+    relative = hp.settings_for(hp.load(ROOT / "results" / "paper-beyond-relative" / "hparams.yml"), "paper")
+    assert relative["fedpg-ap"]["phase_logits"] == "constant" and "lr_floor" not in relative["fedpg-ap"]
+    # the current file is that one with the tied vector and the decay, nothing else
+    assert settings["fedpg-ap"] == {**relative["fedpg-ap"], "phase_logits": "tied", "lr_floor": 0.1}
 
 
 def test_the_light_copies_of_the_choices_match_the_package():
     # grid.py spells these out so that describing runs imports no torch; they must not drift
     from sb3_fed.credit import CREDIT_RULES
-    from sb3_fed.experiments.grid import CREDITS, PHASE_LOGITS
+    from sb3_fed.experiments.grid import CREDITS, PHASE_LOGITS, PHASE_VECTORS
     from sb3_fed.fedpg.policies import PHASE_LOGITS as POLICY_PHASE_LOGITS
+    from sb3_fed.fedpg.policies import PHASE_VECTORS as POLICY_PHASE_VECTORS
 
     assert CREDITS == CREDIT_RULES
-    assert PHASE_LOGITS == POLICY_PHASE_LOGITS
+    assert PHASE_LOGITS == POLICY_PHASE_LOGITS and PHASE_VECTORS == POLICY_PHASE_VECTORS
