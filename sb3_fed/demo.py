@@ -36,13 +36,13 @@ from sb3_fed.experiments.models import build_model, make_run_federation
 from sb3_fed.fedpg import FedPG
 
 #: the shipped hyperparameter file the demo trains with (its FedPG-AP entry). At the demo's 4,500
-#: traces (seed 0) it validates at about 700 kbps, where the paper's estimator at the stored grid's
-#: settings ends below random and ``tuned-factored`` near 60 kbps (docs/tuning.md, "The demo")
+#: traces (seed 0) it validates at several hundred kbps, where the paper's estimator at the stored
+#: grid's settings ends below random and ``tuned-factored`` near 60 kbps (docs/tuning.md, "The demo")
 DEMO_HPARAMS = "tuned-beyond-paper"
 #: docs/results.md, paper budget (30,000 traces), FedPG-AP with the same settings
-#: (``results/paper-beyond-relative``), median run of 5 seeds, 100 fresh environments per node,
+#: (``results/paper-beyond-tied``), median run of 5 seeds, 100 fresh environments per node,
 #: deterministic policies, and the references on the same environments
-PAPER_BUDGET_RATES = {"FedPG-AP": 837.3, "random": 6.9, "aligned-hover": 962.2, "CSI oracle": 1034.7}
+PAPER_BUDGET_RATES = {"FedPG-AP": 892.3, "random": 6.9, "aligned-hover": 962.2, "CSI oracle": 1034.7}
 
 
 class EpochRecorder(FedCallback):
