@@ -337,6 +337,7 @@ def _cmd_tune(args: argparse.Namespace) -> int:
         flight=args.flight,
         observation=args.observation,
         phase_logits=args.phase_logits,
+        lr_floor=args.lr_floor,
         seeds=tuple(args.seeds),
         n_trials=args.trials,
         eval_every=args.eval_every,
@@ -790,6 +791,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="the RIS phase logits (native methods): state (head outputs, the paper's network, default), "
         "constant (one learned vector with its own step size, searched) or tied (that vector as a row "
         "shared by the elements plus their offsets; docs/modules/fedpg.md)",
+    )
+    tune.add_argument(
+        "--lr-floor",
+        type=float,
+        default=1.0,
+        help="native methods: every trial's step sizes decay linearly to this multiple over the run, "
+        "in (0, 1]; 1 (default) keeps them constant. Fixed for the study, not searched",
     )
     tune.add_argument(
         "--trials", type=positive_int, default=16, help="trials to finish (default 16, every method)"

@@ -102,6 +102,9 @@ class StudyConfig:
         vector, ``FedPolicy(phase_logits=...)``) or ``"tied"`` (that vector as a row shared by the
         elements plus their offsets); with a vector its step-size multiple ``phase_lr_scale`` is
         searched; native methods only
+    :param lr_floor: every trial's step sizes decay linearly to ``lr_floor`` times their start over
+        the run (:attr:`~sb3_fed.experiments.grid.RunSpec.lr_floor`), in (0, 1]; 1 (default):
+        constant. A fixed setting of the study, not searched; native methods only
     :param seeds: tuning seeds (federation and training seed), all >= :data:`FIRST_TUNING_SEED`
     :param n_trials: trials to finish (complete or pruned), the same for every method
     :param eval_every: traces between periodic validations (default: a sixth of the budget)
@@ -121,6 +124,7 @@ class StudyConfig:
     flight: str = "polar"
     observation: str = "paper"
     phase_logits: str = "state"
+    lr_floor: float = 1.0
     seeds: tuple[int, ...] = TUNING_SEEDS
     n_trials: int = 16
     eval_every: int | None = None
@@ -137,15 +141,18 @@ class StudyConfig:
         check_choice("flight", self.flight, FLIGHT_MODELS, "flight forms")
         check_choice("observation", self.observation, OBSERVATIONS, "observations")
         check_choice("phase_logits", self.phase_logits, PHASE_LOGITS, "sources")
+        set_(self, "lr_floor", check_float("lr_floor", self.lr_floor, 0.0, 1.0, low_open=True))
         if _is_learner(self.method):
             if (
                 self.head not in (None, "sigmoid")
                 or self.credit not in (None, "joint")
                 or self.phase_logits != "state"
+                or self.lr_floor != 1.0
             ):
                 raise ValueError(
-                    f"head, credit and phase_logits apply to the native methods only, not {self.method!r} "
-                    f"(got head={self.head!r}, credit={self.credit!r}, phase_logits={self.phase_logits!r})"
+                    f"head, credit, phase_logits and lr_floor apply to the native methods only, not "
+                    f"{self.method!r} (got head={self.head!r}, credit={self.credit!r}, "
+                    f"phase_logits={self.phase_logits!r}, lr_floor={self.lr_floor!r})"
                 )
             set_(self, "head", None)
             set_(self, "credit", None)
@@ -174,10 +181,11 @@ class StudyConfig:
     @property
     def name(self) -> str:
         """The study's name and folder:
-        ``METHOD[-HEAD-CREDIT][-cartesian|-waypoint][-relative][-constant|-tied]-BUDGET``."""
+        ``METHOD[-HEAD-CREDIT][-cartesian|-waypoint][-relative][-constant|-tied][-floorF]-BUDGET``."""
         parts = [self.method] + ([self.head, self.credit] if self.head else [])
         parts += [self.flight] * (self.flight != "polar") + ["relative"] * (self.observation == "relative")
         parts += [self.phase_logits] * (self.phase_logits != "state")
+        parts += [f"floor{self.lr_floor:g}"] * (self.lr_floor != 1.0)
         return "-".join(str(p) for p in [*parts, get_budget(self.budget).name])
 
     @property
@@ -276,12 +284,13 @@ def baseline_params(
         )
         head = next(key for key, value in hp.HEADS.items() if value == spec.output_activation)
         env = (spec.env_kwargs.get("flight", "polar"), spec.env_kwargs.get("observation", "paper"))
-        if (head, spec.credit, *env, spec.phase_logits) != (
+        if (head, spec.credit, *env, spec.phase_logits, spec.lr_floor) != (
             config.head,
             config.credit,
             config.flight,
             config.observation,
             config.phase_logits,
+            config.lr_floor,
         ):
             continue
         params: dict[str, Any] = {"learning_rate": spec.learning_rate}
@@ -311,7 +320,7 @@ def baseline_params(
         raise ValueError(
             f"baseline {baseline} has no {config.method} entry at {hp.env_key(config.budget)} with the study's "
             f"head={config.head}, credit={config.credit}, flight={config.flight}, observation={config.observation}, "
-            f"phase_logits={config.phase_logits}"
+            f"phase_logits={config.phase_logits}, lr_floor={config.lr_floor}"
         )
     return None
 
@@ -330,6 +339,8 @@ def file_settings(params: Mapping[str, Any], config: StudyConfig) -> dict[str, A
         values = {"head": config.head, "credit": config.credit, **values}
     if config.phase_logits != "state":
         values["phase_logits"] = config.phase_logits
+    if config.lr_floor != 1.0:
+        values["lr_floor"] = config.lr_floor
     if config.flight != "polar":
         values["flight"] = config.flight
     if config.observation != "paper":
@@ -771,7 +782,7 @@ def run_study(
 
 
 #: StudyConfig fields added after the first studies, at the value those studies ran with
-_LATER_STUDY_FIELDS = {"flight": "polar", "observation": "paper", "phase_logits": "state"}
+_LATER_STUDY_FIELDS = {"flight": "polar", "observation": "paper", "phase_logits": "state", "lr_floor": 1.0}
 
 
 def _check_study_file(study_dir: Path, config: StudyConfig) -> None:

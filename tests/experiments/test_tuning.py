@@ -369,3 +369,29 @@ def test_a_study_of_the_relative_observation_names_it_and_carries_it(tmp_path):
     _check_study_file(study_dir, _config(n_trials=1))  # a study begun before the option ran "paper"
     with pytest.raises(ValueError, match="observation differ"):
         _check_study_file(study_dir, _config(n_trials=1, observation="relative"))
+
+
+def test_a_study_with_a_decaying_step_names_it_and_carries_it_to_every_trial(tmp_path):
+    config = _config(credit="factored-slot", flight="cartesian", phase_logits="tied", lr_floor=0.1)
+    assert config.name == "fedpg-ap-sigmoid-factored-slot-cartesian-tied-floor0.1-test"
+    entry = {"head": "sigmoid", "credit": "factored-slot", "phase_logits": "tied", "phase_lr_scale": 40.0}
+    entry.update(
+        learning_rate=0.004, gamma=0.99, iw_clip=None, adam_eps=1e-5, head_gain=0.05, flight="cartesian"
+    )
+    path = tmp_path / "start.yml"
+    # a file with a constant step is another study's
+    path.write_text(hp.dump({hp.env_key("test"): {"fedpg-ap": entry}}))
+    with pytest.raises(ValueError, match=r"lr_floor=0\.1"):
+        baseline_params(config, path)
+    path.write_text(hp.dump({hp.env_key("test"): {"fedpg-ap": {**entry, "lr_floor": 0.1}}}))
+    _, params = baseline_params(config, path)
+    assert "lr_floor" not in params  # fixed for the study, not searched
+    spec = trial_spec(config, params, "x", 100)
+    assert (spec.lr_floor, spec.phase_logits) == (0.1, "tied")
+    assert file_settings(params, config)["lr_floor"] == 0.1  # the best file trains the same runs
+    for bad in (0.0, 1.5):
+        with pytest.raises(ValueError, match="lr_floor"):
+            _config(lr_floor=bad)
+    with pytest.raises(ValueError, match="lr_floor"):
+        _config(method="ppo-local", head=None, credit=None, lr_floor=0.5)
+    assert _config().name == "fedpg-ap-sigmoid-joint-test"  # the default keeps the earlier names
