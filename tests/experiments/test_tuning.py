@@ -307,7 +307,7 @@ def test_a_study_begun_before_the_options_resumes_at_their_defaults(tmp_path):
 
 
 def test_options_of_the_native_network_are_refused_for_local_learners():
-    with pytest.raises(ValueError, match="phase_logits apply to the native methods only"):
+    with pytest.raises(ValueError, match="phase_logits and lr_floor apply to the native methods only"):
         _config(method="ppo-local", head=None, credit=None, phase_logits="constant")
     assert _config(method="ppo-local", head=None, credit=None, flight="cartesian").flight == "cartesian"
 
