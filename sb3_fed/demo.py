@@ -2,9 +2,10 @@
 
 1. Train FedPG-AP (paper network and batch sizes) on the default 5-hotspot federation for a
    short budget of traces, with the shipped ``tuned-beyond-paper`` settings
-   (``sb3_fed/hparams/tuned-beyond-paper.yml``, :data:`DEMO_HPARAMS`: four options beyond the
-   paper, the Cartesian flight, the users' offsets from the UAV in the state, factored credit with
-   a per-slot flight baseline and one learned phase vector, with their tuned settings).
+   (``sb3_fed/hparams/tuned-beyond-paper.yml``, :data:`DEMO_HPARAMS`: options beyond the paper,
+   the Cartesian flight, the users' offsets from the UAV in the state, factored credit with a
+   per-slot flight baseline, one learned phase vector tied across the elements and a decaying step
+   size, with their tuned settings).
 2. Validate every node's personalised policy on its own hotspot (fresh environments, paper
    Sec. V.D) beside the random and aligned-hover reference policies.
 3. Write ``OUT/demo_training.png`` (total reward per epoch with the reference policies' validated
