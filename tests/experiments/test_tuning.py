@@ -334,6 +334,22 @@ def test_a_given_baseline_file_is_tried_first_and_must_match_the_study(tmp_path)
         baseline_params(config, path)
 
 
+def _baseline_file(tmp_path, phase_logits: str, **extra):
+    """A --baseline file whose FedPG-AP entry has the options (factored-slot, Cartesian flight)."""
+    entry = {
+        "head": "sigmoid",
+        "credit": "factored-slot",
+        "phase_logits": phase_logits,
+        "phase_lr_scale": 40.0,
+    }
+    entry.update(
+        learning_rate=0.004, gamma=0.99, iw_clip=None, adam_eps=1e-5, head_gain=0.05, flight="cartesian"
+    )
+    path = tmp_path / "start.yml"
+    path.write_text(hp.dump({hp.env_key("test"): {"fedpg-ap": {**entry, **extra}}}))
+    return path
+
+
 def test_a_study_of_the_relative_observation_names_it_and_carries_it(tmp_path):
     config = _config(
         credit="factored-slot", flight="cartesian", observation="relative", phase_logits="constant"
@@ -343,16 +359,10 @@ def test_a_study_of_the_relative_observation_names_it_and_carries_it(tmp_path):
         credit="factored-slot", flight="waypoint", observation="relative", phase_logits="constant"
     )
     assert waypoint.name == "fedpg-ap-sigmoid-factored-slot-waypoint-relative-constant-test"
-    entry = {"head": "sigmoid", "credit": "factored-slot", "phase_logits": "constant", "phase_lr_scale": 40.0}
-    entry.update(
-        learning_rate=0.004, gamma=0.99, iw_clip=None, adam_eps=1e-5, head_gain=0.05, flight="cartesian"
-    )
-    path = tmp_path / "start.yml"
-    path.write_text(hp.dump({hp.env_key("test"): {"fedpg-ap": entry}}))
     # the paper's observation in the file is not this study's
     with pytest.raises(ValueError, match=r"observation=relative"):
-        baseline_params(config, path)
-    path.write_text(hp.dump({hp.env_key("test"): {"fedpg-ap": {**entry, "observation": "relative"}}}))
+        baseline_params(config, _baseline_file(tmp_path, "constant"))
+    path = _baseline_file(tmp_path, "constant", observation="relative")
     name, params = baseline_params(config, path)
     assert name == str(path)
     spec = trial_spec(config, params, "x", 100)
@@ -374,17 +384,10 @@ def test_a_study_of_the_relative_observation_names_it_and_carries_it(tmp_path):
 def test_a_study_with_a_decaying_step_names_it_and_carries_it_to_every_trial(tmp_path):
     config = _config(credit="factored-slot", flight="cartesian", phase_logits="tied", lr_floor=0.1)
     assert config.name == "fedpg-ap-sigmoid-factored-slot-cartesian-tied-floor0.1-test"
-    entry = {"head": "sigmoid", "credit": "factored-slot", "phase_logits": "tied", "phase_lr_scale": 40.0}
-    entry.update(
-        learning_rate=0.004, gamma=0.99, iw_clip=None, adam_eps=1e-5, head_gain=0.05, flight="cartesian"
-    )
-    path = tmp_path / "start.yml"
     # a file with a constant step is another study's
-    path.write_text(hp.dump({hp.env_key("test"): {"fedpg-ap": entry}}))
     with pytest.raises(ValueError, match=r"lr_floor=0\.1"):
-        baseline_params(config, path)
-    path.write_text(hp.dump({hp.env_key("test"): {"fedpg-ap": {**entry, "lr_floor": 0.1}}}))
-    _, params = baseline_params(config, path)
+        baseline_params(config, _baseline_file(tmp_path, "tied"))
+    _, params = baseline_params(config, _baseline_file(tmp_path, "tied", lr_floor=0.1))
     assert "lr_floor" not in params  # fixed for the study, not searched
     spec = trial_spec(config, params, "x", 100)
     assert (spec.lr_floor, spec.phase_logits) == (0.1, "tied")
