@@ -150,6 +150,11 @@ class SystemConfig:
         flags) or ``"relative"`` (beyond the paper: the same, followed by every active user's offset
         from the UAV, nu_k (p^U_k - p^R[t-1]) per horizontal axis; no new information, but the
         way to the active users becomes a linear function of s[t])
+    :param offset_scale: with ``observation="relative"``, the length in metres that the users'
+        offsets are read on. ``None`` (default): each offset divided by the half-widths (X, Y) per
+        axis. A length L (beyond the paper): the offset d divided by max(L, |d|), so within L of the
+        UAV it is d / L and a step of v_max moves it by v_max / L, and farther away it is the unit
+        vector toward the user
     """
 
     n_users: int = 10
@@ -180,6 +185,7 @@ class SystemConfig:
     satellite_start: str = "pass_start"
     flight: str = "polar"
     observation: str = "paper"
+    offset_scale: float | None = None
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
@@ -222,6 +228,12 @@ class SystemConfig:
         _check_choice("satellite_start", self.satellite_start, SATELLITE_STARTS)
         _check_choice("flight", self.flight, FLIGHT_MODELS)
         _check_choice("observation", self.observation, OBSERVATIONS)
+        if self.offset_scale is not None:
+            if self.observation != "relative":
+                raise ValueError(
+                    f"offset_scale applies to observation='relative' only, got observation={self.observation!r}"
+                )
+            set_(self, "offset_scale", _check_positive("offset_scale", self.offset_scale))
 
     # Derived quantities of the link budget (paper Sec. II.D and Table I).
     @property

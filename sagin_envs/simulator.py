@@ -12,7 +12,8 @@ Observation layout (float32, every entry in [-1, 1]), dimension 6 + 5K:
 where x_max is the largest |x^L| of a serving pass (the hotspot half-width under the
 paper's handover) and h_sat the satellite altitude. Raw values in metres are in ``info``.
 With ``observation="relative"`` (beyond the paper) 2K entries follow:
-``(nu_k (x_k - x^R) / X, nu_k (y_k - y^R) / Y) for k``, 0 for an inactive user.
+``(nu_k (x_k - x^R) / X, nu_k (y_k - y^R) / Y) for k``, 0 for an inactive user; with
+``offset_scale=L`` the offset d_k = (x_k - x^R, y_k - y^R) enters as nu_k d_k / max(L, |d_k|).
 """
 
 from __future__ import annotations
@@ -148,7 +149,14 @@ class HotspotSimulator:
         ).reshape(self.num_copies, -1)
         parts = [satellite, uav, users]
         if config.observation == "relative":
-            offsets = (self.users[..., :2] - self.uav[:, None, :2]) / np.asarray(config.area)
+            offsets = self.users[..., :2] - self.uav[:, None, :2]
+            if config.offset_scale is None:
+                offsets = offsets / np.asarray(config.area)
+            else:
+                # Read on a short scale, the last few steps to a user still move its feature by
+                # a useful amount; capping the length keeps a far user's direction, not its distance.
+                length = np.linalg.norm(offsets, axis=-1, keepdims=True)
+                offsets = offsets / np.maximum(length, config.offset_scale)
             parts.append((offsets * self.active[..., None]).reshape(self.num_copies, -1))
         obs = np.concatenate(parts, axis=-1)
         return np.clip(obs, -1.0, 1.0).astype(np.float32)

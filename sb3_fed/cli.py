@@ -336,6 +336,7 @@ def _cmd_tune(args: argparse.Namespace) -> int:
         credit=None if learner else args.credit,
         flight=args.flight,
         observation=args.observation,
+        offset_scale=args.offset_scale,
         phase_logits=args.phase_logits,
         lr_floor=args.lr_floor,
         seeds=tuple(args.seeds),
@@ -777,6 +778,14 @@ def build_parser() -> argparse.ArgumentParser:
         default="paper",
         help="what the env's state holds: paper (default) or relative (then every active user's offset from "
         "the UAV, beyond the paper; docs/envs.md)",
+    )
+    tune.add_argument(
+        "--offset-scale",
+        type=float,
+        default=None,
+        metavar="L",
+        help="with --observation relative: read the users' offsets on L metres, d / max(L, |d|) (beyond the "
+        "paper; default: the hotspot's half-widths per axis; docs/envs.md). Fixed for the study, not searched",
     )
     tune.add_argument(
         "--baseline",

@@ -109,7 +109,7 @@ class Key:
 #: key -> what it sets and its range. The native keys are RunSpec fields (``head`` is
 #: ``output_activation``; ``adam_beta1/2`` are ``adam_betas``); the learner keys go to
 #: ``local_learner_kwargs`` (``learning_rate`` and ``gamma`` also to the RunSpec's own fields);
-#: ``flight`` and ``observation`` are the env's (:data:`ENV_KEYS`), added to the budget's ``env_kwargs``
+#: ``flight``, ``observation`` and ``offset_scale`` are the env's (:data:`ENV_KEYS`), added to the budget's ``env_kwargs``
 KEYS: dict[str, Key] = {
     "learning_rate": Key(
         "any", 0.0, 1.0, low_open=True, doc="step size (master and nodes, or the learner's)"
@@ -134,6 +134,14 @@ KEYS: dict[str, Key] = {
     "observation": Key(
         "any", choices=OBSERVATIONS, doc="what the env's state holds (SystemConfig(observation=...))"
     ),
+    "offset_scale": Key(
+        "any",
+        0.0,
+        1e4,
+        low_open=True,
+        nullable=True,
+        doc="the length (m) the users' offsets are read on (SystemConfig(offset_scale=...))",
+    ),
     "ent_coef": Key(LEARNER, 0.0, 1.0, doc="entropy coefficient of PPO / A2C"),
     "gae_lambda": Key(LEARNER, 0.0, 1.0, doc="GAE lambda of PPO / A2C"),
     "max_grad_norm": Key(LEARNER, 0.0, 100.0, low_open=True, doc="gradient clipping of PPO / A2C"),
@@ -142,7 +150,7 @@ KEYS: dict[str, Key] = {
 
 
 #: the keys that configure the env, not the learner
-ENV_KEYS = ("flight", "observation")
+ENV_KEYS = ("flight", "observation", "offset_scale")
 
 
 def env_key(budget: str | Budget) -> str:
@@ -200,6 +208,8 @@ def check_settings(source: str, env: str, method: str, settings: Any) -> dict[st
         if not spec.check(value):
             raise _fail(source, where, f"{key} must be {spec.range_text()}, got {value!r}")
         out[key] = float(value) if isinstance(value, int) and not spec.choices else value
+    if out.get("offset_scale") is not None and out.get("observation") != "relative":
+        raise _fail(source, where, "key 'offset_scale' needs 'observation: relative' in the same entry")
     return out
 
 

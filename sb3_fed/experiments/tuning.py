@@ -98,6 +98,9 @@ class StudyConfig:
         paper, ``SystemConfig(flight=...)``); every method
     :param observation: what the env's state holds, ``"paper"`` or ``"relative"`` (beyond the
         paper, ``SystemConfig(observation=...)``); every method
+    :param offset_scale: with ``observation="relative"``, the length in metres the users' offsets
+        are read on (``SystemConfig(offset_scale=...)``, beyond the paper); None (default): the
+        hotspot's half-widths. A fixed setting of the study, not searched; every method
     :param phase_logits: ``"state"`` (the paper's network), ``"constant"`` (one learned phase
         vector, ``FedPolicy(phase_logits=...)``) or ``"tied"`` (that vector as a row shared by the
         elements plus their offsets); with a vector its step-size multiple ``phase_lr_scale`` is
@@ -123,6 +126,7 @@ class StudyConfig:
     credit: str | None = "joint"
     flight: str = "polar"
     observation: str = "paper"
+    offset_scale: float | None = None
     phase_logits: str = "state"
     lr_floor: float = 1.0
     seeds: tuple[int, ...] = TUNING_SEEDS
@@ -140,6 +144,14 @@ class StudyConfig:
         budget = get_budget(self.budget)
         check_choice("flight", self.flight, FLIGHT_MODELS, "flight forms")
         check_choice("observation", self.observation, OBSERVATIONS, "observations")
+        if self.offset_scale is not None:
+            if self.observation != "relative":
+                raise ValueError(
+                    f"offset_scale applies to observation='relative' only, got observation={self.observation!r}"
+                )
+            set_(
+                self, "offset_scale", check_float("offset_scale", self.offset_scale, 0.0, 1e4, low_open=True)
+            )
         check_choice("phase_logits", self.phase_logits, PHASE_LOGITS, "sources")
         set_(self, "lr_floor", check_float("lr_floor", self.lr_floor, 0.0, 1.0, low_open=True))
         if _is_learner(self.method):
@@ -181,9 +193,10 @@ class StudyConfig:
     @property
     def name(self) -> str:
         """The study's name and folder:
-        ``METHOD[-HEAD-CREDIT][-cartesian|-waypoint][-relative][-constant|-tied][-floorF]-BUDGET``."""
+        ``METHOD[-HEAD-CREDIT][-cartesian|-waypoint][-relative[-offsetL]][-constant|-tied][-floorF]-BUDGET``."""
         parts = [self.method] + ([self.head, self.credit] if self.head else [])
         parts += [self.flight] * (self.flight != "polar") + ["relative"] * (self.observation == "relative")
+        parts += [f"offset{self.offset_scale:g}"] if self.offset_scale is not None else []
         parts += [self.phase_logits] * (self.phase_logits != "state")
         parts += [f"floor{self.lr_floor:g}"] * (self.lr_floor != 1.0)
         return "-".join(str(p) for p in [*parts, get_budget(self.budget).name])
@@ -283,12 +296,17 @@ def baseline_params(
             config.method, config.budget, **hp.spec_settings(entry, config.method, config.budget)
         )
         head = next(key for key, value in hp.HEADS.items() if value == spec.output_activation)
-        env = (spec.env_kwargs.get("flight", "polar"), spec.env_kwargs.get("observation", "paper"))
+        env = (
+            spec.env_kwargs.get("flight", "polar"),
+            spec.env_kwargs.get("observation", "paper"),
+            spec.env_kwargs.get("offset_scale"),
+        )
         if (head, spec.credit, *env, spec.phase_logits, spec.lr_floor) != (
             config.head,
             config.credit,
             config.flight,
             config.observation,
+            config.offset_scale,
             config.phase_logits,
             config.lr_floor,
         ):
@@ -320,7 +338,7 @@ def baseline_params(
         raise ValueError(
             f"baseline {baseline} has no {config.method} entry at {hp.env_key(config.budget)} with the study's "
             f"head={config.head}, credit={config.credit}, flight={config.flight}, observation={config.observation}, "
-            f"phase_logits={config.phase_logits}, lr_floor={config.lr_floor}"
+            f"offset_scale={config.offset_scale}, phase_logits={config.phase_logits}, lr_floor={config.lr_floor}"
         )
     return None
 
@@ -345,6 +363,8 @@ def file_settings(params: Mapping[str, Any], config: StudyConfig) -> dict[str, A
         values["flight"] = config.flight
     if config.observation != "paper":
         values["observation"] = config.observation
+    if config.offset_scale is not None:
+        values["offset_scale"] = config.offset_scale
     return hp.check_settings("<trial>", hp.env_key(config.budget), config.method, values)
 
 
@@ -782,7 +802,13 @@ def run_study(
 
 
 #: StudyConfig fields added after the first studies, at the value those studies ran with
-_LATER_STUDY_FIELDS = {"flight": "polar", "observation": "paper", "phase_logits": "state", "lr_floor": 1.0}
+_LATER_STUDY_FIELDS = {
+    "flight": "polar",
+    "observation": "paper",
+    "offset_scale": None,
+    "phase_logits": "state",
+    "lr_floor": 1.0,
+}
 
 
 def _check_study_file(study_dir: Path, config: StudyConfig) -> None:

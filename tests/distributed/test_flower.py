@@ -184,7 +184,8 @@ def test_simulation_matches_in_process_fedpg_exactly(tmp_path):
 
 def test_the_options_beyond_the_paper_run_on_flower_as_in_process(tmp_path):
     # the nodes build the spec's policy (linear head, its gain, the tied phase vector, Adam's
-    # settings) and the env's options, so the server's state matches the in-process run bit for bit
+    # settings) and the env's options (the offsets on 50 m too), so the server's state matches the
+    # in-process run bit for bit
     from sb3_fed.distributed.flower.server_app import build_federated_model
 
     spec = SPEC.replace(
@@ -193,7 +194,12 @@ def test_the_options_beyond_the_paper_run_on_flower_as_in_process(tmp_path):
         phase_logits="tied",
         phase_lr_scale=50.0,
         adam_betas=(0.5, 0.999),
-        env_kwargs={**SPEC.env_kwargs, "flight": "cartesian", "observation": "relative"},
+        env_kwargs={
+            **SPEC.env_kwargs,
+            "flight": "cartesian",
+            "observation": "relative",
+            "offset_scale": 50.0,
+        },
     )
     run = run_flower_simulation(spec, num_supernodes=3, output_dir=tmp_path, num_rounds=2)
     assert run.missing == {}

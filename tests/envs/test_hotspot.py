@@ -241,6 +241,35 @@ def test_relative_observation_appends_the_active_users_offsets() -> None:
     assert vec.reset(seed=0)[0].shape == (3, 6 + 7 * k)
 
 
+def test_offset_scale_reads_the_offsets_on_a_length_and_keeps_far_users_directions() -> None:
+    """offset_scale=L: each active user's offset d enters as d / max(L, |d|), nothing else changes."""
+    plain = gym.make("SAGIN-Hotspot-v0", **SMALL, horizon=6, observation="relative")
+    near = gym.make("SAGIN-Hotspot-v0", **SMALL, horizon=6, observation="relative", offset_scale=150.0)
+    config: SystemConfig = near.unwrapped.config
+    k = config.n_users
+    assert near.observation_space.shape == plain.observation_space.shape == (6 + 7 * k,)
+    obs_p, _ = plain.reset(seed=5)
+    obs_n, info = near.reset(seed=5)
+    action = {"flight": np.array([0.9, 0.6], dtype=np.float32), "ris": np.zeros(config.n_elements, np.int64)}
+    lengths = []
+    for _ in range(config.horizon):
+        np.testing.assert_array_equal(obs_n[: 6 + 5 * k], obs_p[: 6 + 5 * k])
+        active = obs_n[6 : 6 + 5 * k].reshape(k, 5)[:, 3] > 0.5
+        d = info["user_positions"][:, :2] - near.unwrapped.simulator.uav[0, :2]
+        length = np.linalg.norm(d, axis=-1)
+        expected = d / np.maximum(length, 150.0)[:, None] * active[:, None]
+        offsets = obs_n[6 + 5 * k :].reshape(k, 2)
+        np.testing.assert_allclose(offsets, expected, rtol=0, atol=1e-6)
+        np.testing.assert_allclose(
+            np.linalg.norm(offsets[active & (length > 150.0)], axis=-1), 1.0, atol=1e-6
+        )
+        lengths += list(length[active])
+        obs_p, *_ = plain.step(action)
+        obs_n, _, _, _, info = near.step(action)
+    assert min(lengths) < 150.0 < max(lengths)  # both sides of L were checked
+    check_env(near.unwrapped, skip_render_check=True)
+
+
 @pytest.mark.parametrize("los", ["ones", "upa"])
 def test_slot_rate_uses_position_after_the_move(los: str) -> None:
     """Replay the env's generator: the slot's rates are those at p^R[t] (after the move), not p^R[t-1]."""

@@ -110,6 +110,10 @@ def _write(tmp_path, text):
             "observation must be one of paper, relative",
         ),
         (
+            "SAGIN-Hotspot-v0:\n  fedpg-ap:\n    offset_scale: -5\n",
+            "offset_scale must be a number in (0, 10000] or null",
+        ),
+        (
             "SAGIN-Hotspot-v0:\n  fedpg-ap:\n    phase_lr_scale: 0\n",
             "phase_lr_scale must be a number in (0, 10000]",
         ),
@@ -184,6 +188,23 @@ def test_beyond_the_paper_options_reach_the_run():
         RunSpec.from_budget("fedpg-ap", "test", phase_logits="per_user")
 
 
+def test_the_offset_scale_reaches_the_env():
+    entry = {"flight": "cartesian", "observation": "relative", "offset_scale": 100}
+    spec = RunSpec.from_budget("fedpg-ap", "test", **hp.spec_settings(entry, "fedpg-ap", "test"))
+    assert spec.env_kwargs == {**BUDGETS["test"].env_kwargs, **entry}
+    from sb3_fed.experiments.models import make_run_federation
+
+    federation = make_run_federation(spec)
+    assert federation.make_env(0).unwrapped.config.offset_scale == 100.0
+    # a file refuses it on the paper's state, and so does the env
+    with pytest.raises(hp.HyperparameterError, match="'offset_scale' needs 'observation: relative'"):
+        hp.check_settings("f.yml", hp.env_key("test"), "fedpg-ap", {"offset_scale": 100})
+    with pytest.raises(ValueError, match="offset_scale applies to observation='relative' only"):
+        RunSpec.from_budget(
+            "fedpg-ap", "test", env_kwargs={**BUDGETS["test"].env_kwargs, "offset_scale": 100}
+        )
+
+
 def test_tuned_beyond_paper_carries_the_options():
     assert hp.default_name("factored-slot") == "tuned-beyond-paper"
     settings = hp.settings_for(hp.load("tuned-beyond-paper"), "paper")
@@ -194,7 +215,7 @@ def test_tuned_beyond_paper_carries_the_options():
     ap_but_nodes = {k: v for k, v in settings["fedpg-ap"].items() if k != "local_learning_rate"}
     assert settings["svrpg"] == ap_but_nodes  # SVRPG has no nodes' step
     spec = RunSpec.from_budget("fedpg-ap", "paper", **settings["fedpg-ap"])
-    assert spec.env_kwargs == {"flight": "cartesian", "observation": "relative"}
+    assert spec.env_kwargs == {"flight": "cartesian", "observation": "relative", "offset_scale": 100.0}
     assert (spec.credit, spec.phase_logits, spec.output_activation) == ("factored-slot", "tied", None)
     assert spec.lr_floor == 0.1
     assert "local_learning_rate" not in settings["fedpg-ap"]  # the study's best ties the two steps
@@ -207,8 +228,12 @@ def test_tuned_beyond_paper_carries_the_options():
     assert pinned["fedpg-ap"]["env_kwargs"] == {"flight": "cartesian"}
     relative = hp.settings_for(hp.load(ROOT / "results" / "paper-beyond-relative" / "hparams.yml"), "paper")
     assert relative["fedpg-ap"]["phase_logits"] == "constant" and "lr_floor" not in relative["fedpg-ap"]
-    # the current file is that one with the tied vector and the decay, nothing else
-    assert settings["fedpg-ap"] == {**relative["fedpg-ap"], "phase_logits": "tied", "lr_floor": 0.1}
+    tied = hp.settings_for(hp.load(ROOT / "results" / "paper-beyond-tied" / "hparams.yml"), "paper")
+    # that one with the tied vector and the decay, nothing else
+    assert tied["fedpg-ap"] == {**relative["fedpg-ap"], "phase_logits": "tied", "lr_floor": 0.1}
+    # the current file is that one with the offsets on 100 m, nothing else
+    env = {**tied["fedpg-ap"]["env_kwargs"], "offset_scale": 100.0}
+    assert settings["fedpg-ap"] == {**tied["fedpg-ap"], "env_kwargs": env}
 
 
 def test_the_light_copies_of_the_choices_match_the_package():

@@ -283,9 +283,10 @@ def test_validation_uses_the_median_run_and_the_reference_bounds(tmp_path):
                 if s["group"] == row["group"] and s["node"] == "all" and s["mode"] == mode
             ]
             assert float(row["estimate"]) == pytest.approx(np.mean(rates), rel=1e-12)
-            assert (
-                min(rates) <= float(row["low"]) <= float(row["estimate"]) <= float(row["high"]) <= max(rates)
-            )
+            # a resample of one seed three times averages to that seed's rate, up to rounding (1e-12)
+            slack = 1e-12 * max(rates)
+            low, high = float(row["low"]), float(row["high"])
+            assert min(rates) - slack <= low <= float(row["estimate"]) <= high <= max(rates) + slack
         differences = [r for r in intervals if r["kind"] == "difference" and r["mode"] == mode]
         assert len(differences) == 6 and {r["decision"] for r in differences} <= {">", "<", "undecided"}
     mtime = (out / "seeds.csv").stat().st_mtime_ns

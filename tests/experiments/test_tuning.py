@@ -381,6 +381,37 @@ def test_a_study_of_the_relative_observation_names_it_and_carries_it(tmp_path):
         _check_study_file(study_dir, _config(n_trials=1, observation="relative"))
 
 
+def test_a_study_of_the_offset_scale_names_it_and_carries_it(tmp_path):
+    config = _config(
+        credit="factored-slot",
+        flight="cartesian",
+        observation="relative",
+        offset_scale=100,
+        phase_logits="tied",
+    )
+    assert config.offset_scale == 100.0
+    assert config.name == "fedpg-ap-sigmoid-factored-slot-cartesian-relative-offset100-tied-test"
+    # a file that reads the offsets on the half-widths is another study's
+    with pytest.raises(ValueError, match=r"offset_scale=100\.0"):
+        baseline_params(config, _baseline_file(tmp_path, "tied", observation="relative"))
+    path = _baseline_file(tmp_path, "tied", observation="relative", offset_scale=100.0)
+    _, params = baseline_params(config, path)
+    spec = trial_spec(config, params, "x", 100)
+    assert spec.env_kwargs["offset_scale"] == 100.0
+    assert file_settings(params, config)["offset_scale"] == 100.0
+    with pytest.raises(ValueError, match="offset_scale applies to observation='relative' only"):
+        _config(offset_scale=100)
+    with pytest.raises(ValueError, match=r"offset_scale must be a number in \(0, 10000\]"):
+        _config(observation="relative", offset_scale=0)
+    from sb3_fed.experiments.tuning import _check_study_file
+
+    study_dir = tmp_path / "old"
+    study_dir.mkdir()
+    old = {k: v for k, v in _config(n_trials=1).to_dict().items() if k != "offset_scale"}
+    (study_dir / "study.json").write_text(json.dumps({"config": old}))
+    _check_study_file(study_dir, _config(n_trials=1))  # a study begun before the option read the half-widths
+
+
 def test_a_study_with_a_decaying_step_names_it_and_carries_it_to_every_trial(tmp_path):
     config = _config(credit="factored-slot", flight="cartesian", phase_logits="tied", lr_floor=0.1)
     assert config.name == "fedpg-ap-sigmoid-factored-slot-cartesian-tied-floor0.1-test"
