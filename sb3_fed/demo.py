@@ -41,9 +41,9 @@ from sb3_fed.fedpg import FedPG
 #: grid's settings ends below random and ``tuned-factored`` near 60 kbps (docs/tuning.md, "The demo")
 DEMO_HPARAMS = "tuned-beyond-paper"
 #: docs/results.md, paper budget (30,000 traces), FedPG-AP with the same settings
-#: (``results/paper-beyond-tied``), median run of 5 seeds, 100 fresh environments per node,
+#: (``results/paper-beyond-offset``), median run of 5 seeds, 100 fresh environments per node,
 #: deterministic policies, and the references on the same environments
-PAPER_BUDGET_RATES = {"FedPG-AP": 892.3, "random": 6.9, "aligned-hover": 962.2, "CSI oracle": 1034.7}
+PAPER_BUDGET_RATES = {"FedPG-AP": 936.0, "random": 6.9, "aligned-hover": 962.2, "CSI oracle": 1034.7}
 
 
 class EpochRecorder(FedCallback):

@@ -4,10 +4,13 @@ Plays the median FedPG-AP run of ``results/paper-beyond-tied`` (deterministic, e
 policy) on 6 fresh episodes per node (reset seeds 1,000,003 + 100 n + e) and prints, for bands of
 the UAV's distance to the active users' centroid before the step, the mean length of its step (m
 per slot; v_max is 12), its component toward that centroid and the rest (sideways). Needs the
-run's model.zip (not committed: rerun the grid's training comparison first).
+run's model.zip (not committed: rerun the grid's training comparison first). RUN, if given, is
+another run folder to play the same way.
 
-    python results/paper-beyond-tied/analysis/flight_steps.py
+    python results/paper-beyond-tied/analysis/flight_steps.py [RUN]
 """
+
+import sys
 
 import numpy as np
 import torch
@@ -16,7 +19,7 @@ from sb3_fed import FedPG
 from sb3_fed.experiments.models import make_run_federation
 from sb3_fed.experiments.results import read_run_config
 
-RUN = "results/paper-beyond-tied/training_comparison/fedpg-ap_seed0"
+RUN = sys.argv[1] if len(sys.argv) > 1 else "results/paper-beyond-tied/training_comparison/fedpg-ap_seed0"
 BANDS = ((0, 25), (25, 50), (50, 75), (75, 100), (100, 150), (150, 400))
 EPISODES, HORIZON = 6, 30
 
