@@ -39,7 +39,7 @@ model = build_model(spec, fed)
 
 def split(policy):
     optimizer = policy.optimizer
-    others, phases = optimizer.param_groups
+    _, phases = optimizer.param_groups
     offsets = policy.phase_logits
     phases["params"] = [p for p in phases["params"] if p is not offsets]
     scale = phases[LR_SCALE]
