@@ -14,18 +14,13 @@ Usage (from the repository root, about 4 minutes on one core)::
     python results/tuning/pilots/offset_scale.py SEED SCALE
 """
 
-import json
 import sys
 import time
 
 import numpy as np
-import torch
+from pilot_run import build, report
 
 from sagin_envs import simulator
-from sb3_fed.evaluation import model_policy, validate_federation
-from sb3_fed.experiments import hparams as hp
-from sb3_fed.experiments.grid import RunSpec
-from sb3_fed.experiments.models import build_model, make_run_federation
 
 seed = int(sys.argv[1])
 scale = float(sys.argv[2])
@@ -42,22 +37,7 @@ def short_offsets(self):
 
 
 simulator.HotspotSimulator.observation = short_offsets
-torch.set_num_threads(1)
-fields = hp.settings_for(hp.load("tuned-beyond-paper"), "paper")["fedpg-ap"]
-spec = RunSpec.from_budget("fedpg-ap", "paper", **fields, seed=seed, federation_seed=seed)
-fed = make_run_federation(spec)
-model = build_model(spec, fed)
+fed, model = build(seed)
 t = time.time()
 model.learn(total_traces=30_000)
-res = validate_federation(lambda n: model_policy(model, node=n), fed, n_runs=10, seed=3000017)
-print(
-    json.dumps(
-        {
-            "seed": seed,
-            "scale": scale,
-            "rate": res["all"].mean_rate,
-            "nodes": [round(res[f"node_{n}"].mean_rate) for n in range(5)],
-            "s": time.time() - t,
-        }
-    )
-)
+report(model, fed, {"seed": seed, "scale": scale}, {"s": time.time() - t})

@@ -15,26 +15,17 @@ Usage (from the repository root, about 4 minutes on one core)::
     python results/tuning/pilots/offset_step.py SEED K
 """
 
-import json
 import sys
 import time
 
 import numpy as np
-import torch
+from pilot_run import build, report
 
 from sb3_fed.common.step_sizes import LR_SCALE
-from sb3_fed.evaluation import model_policy, validate_federation
-from sb3_fed.experiments import hparams as hp
-from sb3_fed.experiments.grid import RunSpec
-from sb3_fed.experiments.models import build_model, make_run_federation
 
 seed = int(sys.argv[1])
 k = float(sys.argv[2])
-torch.set_num_threads(1)
-fields = hp.settings_for(hp.load("tuned-beyond-paper"), "paper")["fedpg-ap"]
-spec = RunSpec.from_budget("fedpg-ap", "paper", **fields, seed=seed, federation_seed=seed)
-fed = make_run_federation(spec)
-model = build_model(spec, fed)
+fed, model = build(seed)
 
 
 def split(policy):
@@ -50,19 +41,7 @@ for policy in [model.policy, *model.node_policies]:
     split(policy)
 t = time.time()
 model.learn(total_traces=30_000)
-res = validate_federation(lambda n: model_policy(model, node=n), fed, n_runs=10, seed=3000017)
 n_levels = model.policy.action_dist.n_levels
 phases = model.get_node_policy(0).phase_vector_logits().detach().view(-1, n_levels).argmax(-1).numpy()
 coherence = abs(np.exp(2j * np.pi * phases / n_levels).mean())
-print(
-    json.dumps(
-        {
-            "seed": seed,
-            "k": k,
-            "rate": res["all"].mean_rate,
-            "nodes": [round(res[f"node_{n}"].mean_rate) for n in range(5)],
-            "coherence": float(coherence),
-            "s": time.time() - t,
-        }
-    )
-)
+report(model, fed, {"seed": seed, "k": k}, {"coherence": float(coherence), "s": time.time() - t})
