@@ -20,8 +20,8 @@ Shipped files (``sb3_fed/hparams/``, named without ``.yml`` by ``--hparams NAME`
 - ``tuned``: the defaults of ``sagin-fed train`` and ``sagin-fed run`` (the paper's sigmoid head);
 - ``tuned-factored``: the same with factored credit (``--credit factored`` picks it);
 - ``tuned-beyond-paper``: FedPG-AP with the options beyond the paper (the Cartesian flight, the
-  relative observation, ``credit: factored-slot``, the phase vector tied across the elements, a
-  step size decaying to 0.1 x) and the linear head, from their study and pilots on the tuning
+  relative observation with the offsets read on 100 m, ``credit: factored-slot``, the phase
+  vector tied across the elements, a step size decaying to 0.1 x) and the linear head, from their study and pilots on the tuning
   seeds (``--credit factored-slot`` picks it); FedPG-NP, -FP and SVRPG take FedPG-AP's values
   until their own studies end;
 - ``untuned``: the settings the stored grid ran with (linear head, the budget's learning rate).

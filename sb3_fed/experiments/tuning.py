@@ -50,7 +50,7 @@ from typing import Any
 
 import numpy as np
 
-from sagin_envs.config import FLIGHT_MODELS, OBSERVATIONS
+from sagin_envs.config import FLIGHT_MODELS, OBSERVATIONS, SystemConfig
 from sagin_envs.files import atomic_path
 from sb3_fed.common.checks import check_choice, check_float, check_int, check_positive_int
 from sb3_fed.common.constants import PAPER_THRESHOLDS
@@ -145,13 +145,10 @@ class StudyConfig:
         check_choice("flight", self.flight, FLIGHT_MODELS, "flight forms")
         check_choice("observation", self.observation, OBSERVATIONS, "observations")
         if self.offset_scale is not None:
-            if self.observation != "relative":
-                raise ValueError(
-                    f"offset_scale applies to observation='relative' only, got observation={self.observation!r}"
-                )
-            set_(
-                self, "offset_scale", check_float("offset_scale", self.offset_scale, 0.0, 1e4, low_open=True)
-            )
+            key = hp.KEYS["offset_scale"]  # the range a hyperparameter file allows
+            scale = check_float("offset_scale", self.offset_scale, key.low, key.high, low_open=key.low_open)
+            SystemConfig(observation=self.observation, offset_scale=scale)  # the env's rule: relative only
+            set_(self, "offset_scale", scale)
         check_choice("phase_logits", self.phase_logits, PHASE_LOGITS, "sources")
         set_(self, "lr_floor", check_float("lr_floor", self.lr_floor, 0.0, 1.0, low_open=True))
         if _is_learner(self.method):

@@ -3,18 +3,20 @@
 # (observation: relative), factored credit with the flight's reward-to-go baselined per slot
 # (credit: factored-slot), the RIS phases as one learned vector with its own step size, tied across
 # the elements (phase_logits: tied, phase_lr_scale), the linear head, every step size decaying
-# linearly to 0.1 x over the run (lr_floor), and the users' offsets read on 100 m (offset_scale). The step sizes, gamma, iw_clip, Adam's settings, the head
-# gain and the phase step are trial 6 of `sagin-fed tune --method fedpg-ap --head linear --credit
-# factored-slot --flight cartesian --observation relative --phase-logits constant --trials 16
-# --workers 2 --out results/tuning --baseline results/tuning/pilots/options-linear-relative.yml` on
-# the tuning federations and seeds 100-102 only (13 complete and 3 pruned trials; trial 0 is the
-# pilot's settings). The tied vector and the decay were added to trial 6 after pilots on the same
-# tuning seeds (results/tuning/pilots/tied-decay.yml: 1054/915/1125 kbps, mean 1031, against trial 6's
+# linearly to 0.1 x over the run (lr_floor), and the users' offsets read on 100 m (offset_scale).
+# The step sizes, gamma, iw_clip, Adam's settings, the head gain and the phase step are trial 6
+# of `sagin-fed tune --method fedpg-ap --head linear --credit factored-slot --flight cartesian
+# --observation relative --phase-logits constant --trials 16 --workers 2 --out results/tuning
+# --baseline results/tuning/pilots/options-linear-relative.yml` on the tuning federations and seeds
+# 100-102 only (13 complete and 3 pruned trials; trial 0 is the pilot's settings). The tied vector
+# and the decay were added to trial 6 after pilots on the same tuning seeds
+# (results/tuning/pilots/tied-decay.yml: 1054/915/1125 kbps, mean 1031, against trial 6's
 # 1031/836/1015, mean 961), and the offset scale after pilots on them too (100 m of 50, 100 and 200:
-# 1115/949/1178, mean 1081; results/tuning/pilots/offset_scale.py and offset100.yml). `--hparams tuned-beyond-paper` or `--credit factored-slot` picks it. Only FedPG-AP
-# has been tuned with these options: FedPG-NP, -FP and SVRPG take FedPG-AP's values (SVRPG has no
-# nodes' step). The local learners have no entry: they keep the budget's settings. The file's previous
-# versions are results/paper-beyond-tied/hparams.yml (the offsets on the half-widths),
+# 1115/949/1178, mean 1081; results/tuning/pilots/offset_scale.py and offset100.yml).
+# `--hparams tuned-beyond-paper` or `--credit factored-slot` picks it. Only FedPG-AP has been tuned
+# with these options: FedPG-NP, -FP and SVRPG take FedPG-AP's values (SVRPG has no nodes' step).
+# The local learners have no entry: they keep the budget's settings. The file's previous versions
+# are results/paper-beyond-tied/hparams.yml (the offsets on the half-widths),
 # results/paper-beyond-relative/hparams.yml (a constant, untied vector and step size) and
 # results/paper-beyond/hparams.yml (three options, the sigmoid head).
 SAGIN-Hotspot-v0:
