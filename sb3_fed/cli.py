@@ -339,6 +339,7 @@ def _cmd_tune(args: argparse.Namespace) -> int:
         offset_scale=args.offset_scale,
         phase_logits=args.phase_logits,
         lr_floor=args.lr_floor,
+        element_lr_scale=args.element_lr_scale,
         seeds=tuple(args.seeds),
         n_trials=args.trials,
         eval_every=args.eval_every,
@@ -807,6 +808,14 @@ def build_parser() -> argparse.ArgumentParser:
         default=1.0,
         help="native methods: every trial's step sizes decay linearly to this multiple over the run, "
         "in (0, 1]; 1 (default) keeps them constant. Fixed for the study, not searched",
+    )
+    tune.add_argument(
+        "--element-lr-scale",
+        type=float,
+        default=1.0,
+        metavar="K",
+        help="with --phase-logits tied: the element offsets step at K times the phase step, in (0, 1] (beyond "
+        "the paper; default 1; docs/modules/fedpg.md). Fixed for the study, not searched",
     )
     tune.add_argument(
         "--trials", type=positive_int, default=16, help="trials to finish (default 16, every method)"

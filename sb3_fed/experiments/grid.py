@@ -402,6 +402,9 @@ class RunSpec:
     :param phase_lr_scale: the phase vector's step size as a multiple of ``learning_rate``
         (``FedPolicy(phase_lr_scale=...)``), in (0, 1e4]; 1 unless ``phase_logits`` is ``"constant"``
         or ``"tied"``
+    :param element_lr_scale: with ``phase_logits="tied"``, the element offsets' step size as a
+        multiple of the phase vector's (``FedPolicy(element_lr_scale=...)``, beyond the paper), in
+        (0, 1]; 1 otherwise
     :param lr_floor: the step sizes (master's, nodes', the phase vector's) decay linearly over the
         run from ``learning_rate`` to ``lr_floor x learning_rate`` (SB3's ``LinearSchedule`` on the
         progress remaining), in (0, 1]; 1: constant (the paper's ``eta``). Native methods only
@@ -456,6 +459,7 @@ class RunSpec:
     head_gain: float = 0.01
     phase_logits: str = "state"
     phase_lr_scale: float = 1.0
+    element_lr_scale: float = 1.0
     lr_floor: float = 1.0
     env_id: str = "sagin"
     aggregation: str = "mean"
@@ -482,6 +486,7 @@ class RunSpec:
         "head_gain": 0.01,
         "phase_logits": "state",
         "phase_lr_scale": 1.0,
+        "element_lr_scale": 1.0,
         "lr_floor": 1.0,
         "env_id": "sagin",
         "aggregation": "mean",
@@ -501,6 +506,7 @@ class RunSpec:
         "head_gain",
         "phase_logits",
         "phase_lr_scale",
+        "element_lr_scale",
         "lr_floor",
     )
     #: of :data:`LATER_FIELDS`, those of FedPG's server and federation (not SVRPG's, not a local learner's)
@@ -602,6 +608,13 @@ class RunSpec:
                 "phase logits share the head's step size)"
             )
         set_(self, "phase_lr_scale", scale)
+        element = check_float("element_lr_scale", self.element_lr_scale, 0.0, 1.0, low_open=True)
+        if element != 1.0 and self.phase_logits != "tied":
+            raise ValueError(
+                f"element_lr_scale={self.element_lr_scale!r} needs phase_logits='tied' (the element offsets "
+                f"of the tied phase vector), got phase_logits={self.phase_logits!r}"
+            )
+        set_(self, "element_lr_scale", element)
         set_(self, "lr_floor", check_float("lr_floor", self.lr_floor, 0.0, 1.0, low_open=True))
         if self.uses_local_learner:
             changed = [name for name in self.NATIVE_FIELDS if getattr(self, name) != self.LATER_FIELDS[name]]

@@ -127,6 +127,13 @@ KEYS: dict[str, Key] = {
     "phase_lr_scale": Key(
         NATIVE, 0.0, 1e4, low_open=True, doc="step size of the phase vector, x learning_rate"
     ),
+    "element_lr_scale": Key(
+        NATIVE,
+        0.0,
+        1.0,
+        low_open=True,
+        doc="step size of the tied vector's element offsets, x the phase step",
+    ),
     "lr_floor": Key(
         NATIVE, 0.0, 1.0, low_open=True, doc="the step sizes decay linearly to lr_floor x theirs"
     ),

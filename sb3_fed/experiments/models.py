@@ -177,6 +177,8 @@ def policy_kwargs(spec: RunSpec) -> dict[str, Any]:
     if spec.phase_logits != defaults["phase_logits"]:
         kwargs["phase_logits"] = spec.phase_logits
         kwargs["phase_lr_scale"] = spec.phase_lr_scale
+    if spec.element_lr_scale != defaults["element_lr_scale"]:
+        kwargs["element_lr_scale"] = spec.element_lr_scale
     if spec.adam_betas != defaults["adam_betas"] or spec.adam_eps != defaults["adam_eps"]:
         kwargs["optimizer_kwargs"] = {"betas": tuple(spec.adam_betas), "eps": spec.adam_eps}
     return kwargs

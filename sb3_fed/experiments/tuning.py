@@ -108,6 +108,10 @@ class StudyConfig:
     :param lr_floor: every trial's step sizes decay linearly to ``lr_floor`` times their start over
         the run (:attr:`~sb3_fed.experiments.grid.RunSpec.lr_floor`), in (0, 1]; 1 (default):
         constant. A fixed setting of the study, not searched; native methods only
+    :param element_lr_scale: with ``phase_logits="tied"``, every trial's element offsets step at
+        this multiple of the phase step (:attr:`~sb3_fed.experiments.grid.RunSpec.element_lr_scale`,
+        beyond the paper), in (0, 1]; 1 (default): the phase step. A fixed setting of the study,
+        not searched
     :param seeds: tuning seeds (federation and training seed), all >= :data:`FIRST_TUNING_SEED`
     :param n_trials: trials to finish (complete or pruned), the same for every method
     :param eval_every: traces between periodic validations (default: a sixth of the budget)
@@ -129,6 +133,7 @@ class StudyConfig:
     offset_scale: float | None = None
     phase_logits: str = "state"
     lr_floor: float = 1.0
+    element_lr_scale: float = 1.0
     seeds: tuple[int, ...] = TUNING_SEEDS
     n_trials: int = 16
     eval_every: int | None = None
@@ -151,6 +156,16 @@ class StudyConfig:
             set_(self, "offset_scale", scale)
         check_choice("phase_logits", self.phase_logits, PHASE_LOGITS, "sources")
         set_(self, "lr_floor", check_float("lr_floor", self.lr_floor, 0.0, 1.0, low_open=True))
+        key = hp.KEYS["element_lr_scale"]  # the range a hyperparameter file allows
+        element = check_float(
+            "element_lr_scale", self.element_lr_scale, key.low, key.high, low_open=key.low_open
+        )
+        if element != 1.0 and self.phase_logits != "tied":
+            raise ValueError(
+                f"element_lr_scale={self.element_lr_scale!r} needs phase_logits='tied' (the element offsets "
+                f"of the tied phase vector), got phase_logits={self.phase_logits!r}"
+            )
+        set_(self, "element_lr_scale", element)
         if _is_learner(self.method):
             if (
                 self.head not in (None, "sigmoid")
@@ -190,11 +205,12 @@ class StudyConfig:
     @property
     def name(self) -> str:
         """The study's name and folder:
-        ``METHOD[-HEAD-CREDIT][-cartesian|-waypoint][-relative[-offsetL]][-constant|-tied][-floorF]-BUDGET``."""
+        ``METHOD[-HEAD-CREDIT][-cartesian|-waypoint][-relative[-offsetL]][-constant|-tied[-elementK]][-floorF]-BUDGET``."""
         parts = [self.method] + ([self.head, self.credit] if self.head else [])
         parts += [self.flight] * (self.flight != "polar") + ["relative"] * (self.observation == "relative")
         parts += [f"offset{self.offset_scale:g}"] if self.offset_scale is not None else []
         parts += [self.phase_logits] * (self.phase_logits != "state")
+        parts += [f"element{self.element_lr_scale:g}"] * (self.element_lr_scale != 1.0)
         parts += [f"floor{self.lr_floor:g}"] * (self.lr_floor != 1.0)
         return "-".join(str(p) for p in [*parts, get_budget(self.budget).name])
 
@@ -298,13 +314,14 @@ def baseline_params(
             spec.env_kwargs.get("observation", "paper"),
             spec.env_kwargs.get("offset_scale"),
         )
-        if (head, spec.credit, *env, spec.phase_logits, spec.lr_floor) != (
+        if (head, spec.credit, *env, spec.phase_logits, spec.element_lr_scale, spec.lr_floor) != (
             config.head,
             config.credit,
             config.flight,
             config.observation,
             config.offset_scale,
             config.phase_logits,
+            config.element_lr_scale,
             config.lr_floor,
         ):
             continue
@@ -335,7 +352,8 @@ def baseline_params(
         raise ValueError(
             f"baseline {baseline} has no {config.method} entry at {hp.env_key(config.budget)} with the study's "
             f"head={config.head}, credit={config.credit}, flight={config.flight}, observation={config.observation}, "
-            f"offset_scale={config.offset_scale}, phase_logits={config.phase_logits}, lr_floor={config.lr_floor}"
+            f"offset_scale={config.offset_scale}, phase_logits={config.phase_logits}, "
+            f"element_lr_scale={config.element_lr_scale}, lr_floor={config.lr_floor}"
         )
     return None
 
@@ -354,6 +372,8 @@ def file_settings(params: Mapping[str, Any], config: StudyConfig) -> dict[str, A
         values = {"head": config.head, "credit": config.credit, **values}
     if config.phase_logits != "state":
         values["phase_logits"] = config.phase_logits
+    if config.element_lr_scale != 1.0:
+        values["element_lr_scale"] = config.element_lr_scale
     if config.lr_floor != 1.0:
         values["lr_floor"] = config.lr_floor
     if config.flight != "polar":
@@ -804,6 +824,7 @@ _LATER_STUDY_FIELDS = {
     "observation": "paper",
     "offset_scale": None,
     "phase_logits": "state",
+    "element_lr_scale": 1.0,
     "lr_floor": 1.0,
 }
 

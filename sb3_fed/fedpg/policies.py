@@ -160,6 +160,13 @@ class FedPolicy(BasePolicy):
         grow with it, so at the network's step size it barely moves in the paper's budget. Must be
         finite and > 0; other than 1 only with ``phase_logits="constant"`` or ``"tied"`` (both of
         whose vectors take it).
+    :param element_lr_scale: With ``phase_logits="tied"``, the step size of the element offsets b
+        as a multiple of the phase step (the shared row c keeps the phase step; beyond the paper).
+        Adam normalises every parameter's step, so each b[m], which learns from its element's 1/M
+        share of the array gain, moves as fast as c, which learns from all M: the offsets wander
+        and a few elements leave the shared level where equal phases are optimal. A multiple below
+        1 keeps b small beside c. Must be finite and > 0; other than 1 only with ``"tied"``. With
+        1 (default) c and b share one optimizer group, as before this option.
     :param features_extractor_class: Features extractor to use.
     :param features_extractor_kwargs: Keyword arguments to pass to the features extractor.
     :param normalize_images: Whether to normalize images or not, dividing by 255.0 (True by default).
@@ -180,6 +187,7 @@ class FedPolicy(BasePolicy):
         head_gain: float = 0.01,
         phase_logits: str = "state",
         phase_lr_scale: float = 1.0,
+        element_lr_scale: float = 1.0,
         features_extractor_class: type[BaseFeaturesExtractor] = FlattenExtractor,
         features_extractor_kwargs: dict[str, Any] | None = None,
         normalize_images: bool = True,
@@ -198,6 +206,17 @@ class FedPolicy(BasePolicy):
             raise ValueError(
                 f"phase_lr_scale={phase_lr_scale!r} needs phase_logits in {PHASE_VECTORS} (the state-dependent "
                 "phase logits share the head's step size)"
+            )
+        if (
+            isinstance(element_lr_scale, bool)
+            or not isinstance(element_lr_scale, int | float)
+            or not 0 < element_lr_scale < np.inf
+        ):
+            raise ValueError(f"element_lr_scale must be a finite number > 0, got {element_lr_scale!r}")
+        if element_lr_scale != 1 and phase_logits != "tied":
+            raise ValueError(
+                f"element_lr_scale={element_lr_scale!r} needs phase_logits='tied' (the element offsets "
+                f"of the tied phase vector), got phase_logits={phase_logits!r}"
             )
         if (
             isinstance(head_gain, bool)
@@ -234,6 +253,7 @@ class FedPolicy(BasePolicy):
             )
         self.phase_logits_source = phase_logits
         self.phase_lr_scale = float(phase_lr_scale)
+        self.element_lr_scale = float(element_lr_scale)
         self.net_arch = _check_net_arch(net_arch)
         self.activation_fn = activation_fn
         self.output_activation = output_activation
@@ -302,6 +322,8 @@ class FedPolicy(BasePolicy):
         if self.phase_logits is not None:
             others = [p for name, p in self.named_parameters() if name not in PHASE_PARAMETERS]
             phases = [p for name, p in self.named_parameters() if name in PHASE_PARAMETERS]
+            if self.element_lr_scale != 1.0:
+                phases = [p for p in phases if p is not self.phase_logits]
             groups = [
                 {"params": others, "lr": rate, LR_SCALE: 1.0},
                 {
@@ -310,6 +332,10 @@ class FedPolicy(BasePolicy):
                     LR_SCALE: self.phase_lr_scale,
                 },
             ]
+            if self.element_lr_scale != 1.0:
+                # a third group, so that a model saved without the option keeps its two
+                scale = self.phase_lr_scale * self.element_lr_scale
+                groups.append({"params": [self.phase_logits], "lr": rate * scale, LR_SCALE: scale})
         self.optimizer = self.optimizer_class(groups, lr=rate, **self.optimizer_kwargs)  # type: ignore[call-arg]
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
@@ -324,6 +350,7 @@ class FedPolicy(BasePolicy):
                 head_gain=self.head_gain,
                 phase_logits=self.phase_logits_source,
                 phase_lr_scale=self.phase_lr_scale,
+                element_lr_scale=self.element_lr_scale,
                 features_extractor_class=self.features_extractor_class,
                 features_extractor_kwargs=self.features_extractor_kwargs,
                 optimizer_class=self.optimizer_class,

@@ -183,8 +183,8 @@ def test_simulation_matches_in_process_fedpg_exactly(tmp_path):
 
 
 def test_the_options_beyond_the_paper_run_on_flower_as_in_process(tmp_path):
-    # the nodes build the spec's policy (linear head, its gain, the tied phase vector, Adam's
-    # settings) and the env's options (the offsets on 50 m too), so the server's state matches the
+    # the nodes build the spec's policy (linear head, its gain, the tied phase vector with its
+    # slower element offsets, Adam's settings) and the env's options (the offsets on 50 m too), so the server's state matches the
     # in-process run bit for bit
     from sb3_fed.distributed.flower.server_app import build_federated_model
 
@@ -193,6 +193,7 @@ def test_the_options_beyond_the_paper_run_on_flower_as_in_process(tmp_path):
         head_gain=0.5,
         phase_logits="tied",
         phase_lr_scale=50.0,
+        element_lr_scale=0.2,
         adam_betas=(0.5, 0.999),
         env_kwargs={
             **SPEC.env_kwargs,
@@ -207,6 +208,7 @@ def test_the_options_beyond_the_paper_run_on_flower_as_in_process(tmp_path):
     reference = build_federated_model(spec, make_run_federation(spec))
     reference.learn(total_traces=spec.total_traces, callback=_Epochs(2))
     assert server.policy.phase_logits_source == "tied" and server._n_epochs == reference._n_epochs == 2
+    assert server.policy.element_lr_scale == 0.2 and len(server.policy.optimizer.param_groups) == 3
     assert float(server.policy.phase_shared_logits.detach().abs().max()) > 0
     for (name, a), (_, b) in zip(server.policy.state_dict().items(), reference.policy.state_dict().items()):
         assert th.equal(a, b), name

@@ -71,6 +71,7 @@ def test_new_fields_change_the_hash_only_when_set():
         {"phase_logits": "constant", "phase_lr_scale": 300.0},
         {"phase_logits": "tied", "phase_lr_scale": 300.0},
         {"lr_floor": 0.1},
+        {"phase_logits": "tied", "element_lr_scale": 0.1},
         {"env_kwargs": {**base.env_kwargs, "flight": "cartesian"}},
         {"env_kwargs": {**base.env_kwargs, "observation": "relative"}},
     ):
@@ -112,6 +113,10 @@ def _write(tmp_path, text):
         (
             "SAGIN-Hotspot-v0:\n  fedpg-ap:\n    offset_scale: -5\n",
             "offset_scale must be a number in (0, 10000] or null",
+        ),
+        (
+            "SAGIN-Hotspot-v0:\n  fedpg-ap:\n    element_lr_scale: 2\n",
+            "element_lr_scale must be a number in (0, 1]",
         ),
         (
             "SAGIN-Hotspot-v0:\n  fedpg-ap:\n    phase_lr_scale: 0\n",

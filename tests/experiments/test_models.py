@@ -93,3 +93,27 @@ def test_lr_floor_bad_values_and_local_learners_are_refused():
             RunSpec.from_budget("fedpg-ap", "test", lr_floor=value)
     with pytest.raises(ValueError, match="lr_floor"):
         RunSpec.from_budget("ppo-local", "test", lr_floor=0.5)
+
+
+def test_element_lr_scale_reaches_the_policy_and_bad_values_are_refused():
+    spec = RunSpec.from_budget(
+        "fedpg-ap", "test", phase_logits="tied", phase_lr_scale=10.0, element_lr_scale=0.2
+    )
+    model = build_model(spec)
+    assert model.policy.element_lr_scale == 0.2
+    assert [group["lr_scale"] for group in model.policy.optimizer.param_groups] == [
+        1.0,
+        10.0,
+        pytest.approx(2.0),
+    ]
+    assert RunSpec.from_dict(spec.to_dict()) == spec
+    # left out of the fingerprint at 1, so the stored runs keep their hashes
+    plain = RunSpec.from_budget("fedpg-ap", "test", phase_logits="tied", phase_lr_scale=10.0)
+    assert "element_lr_scale" not in plain.fingerprint() and spec.config_hash() != plain.config_hash()
+    for value in (0.0, 1.5):
+        with pytest.raises(ValueError, match=r"element_lr_scale must be a number in \(0, 1\]"):
+            RunSpec.from_budget("fedpg-ap", "test", phase_logits="tied", element_lr_scale=value)
+    with pytest.raises(ValueError, match=r"element_lr_scale=0\.5 needs phase_logits='tied'"):
+        RunSpec.from_budget("fedpg-ap", "test", element_lr_scale=0.5)
+    with pytest.raises(ValueError, match="element_lr_scale"):
+        RunSpec.from_budget("ppo-local", "test", element_lr_scale=0.5)

@@ -429,3 +429,30 @@ def test_a_study_with_a_decaying_step_names_it_and_carries_it_to_every_trial(tmp
     with pytest.raises(ValueError, match="lr_floor"):
         _config(method="ppo-local", head=None, credit=None, lr_floor=0.5)
     assert _config().name == "fedpg-ap-sigmoid-joint-test"  # the default keeps the earlier names
+
+
+def test_a_study_with_slower_element_offsets_names_it_and_carries_it(tmp_path):
+    config = _config(credit="factored-slot", flight="cartesian", phase_logits="tied", element_lr_scale=0.1)
+    assert config.name == "fedpg-ap-sigmoid-factored-slot-cartesian-tied-element0.1-test"
+    # a file whose offsets take the phase step is another study's
+    with pytest.raises(ValueError, match=r"element_lr_scale=0\.1"):
+        baseline_params(config, _baseline_file(tmp_path, "tied"))
+    _, params = baseline_params(config, _baseline_file(tmp_path, "tied", element_lr_scale=0.1))
+    assert "element_lr_scale" not in params  # fixed for the study, not searched
+    spec = trial_spec(config, params, "x", 100)
+    assert (spec.element_lr_scale, spec.phase_logits) == (0.1, "tied")
+    assert file_settings(params, config)["element_lr_scale"] == 0.1
+    for bad in (0.0, 1.5):
+        with pytest.raises(ValueError, match=r"element_lr_scale must be a number in \(0, 1\]"):
+            _config(phase_logits="tied", element_lr_scale=bad)
+    with pytest.raises(ValueError, match=r"element_lr_scale=0\.1 needs phase_logits='tied'"):
+        _config(phase_logits="constant", element_lr_scale=0.1)
+    from sb3_fed.experiments.tuning import _check_study_file
+
+    study_dir = tmp_path / "old"
+    study_dir.mkdir()
+    old = {k: v for k, v in _config(n_trials=1).to_dict().items() if k != "element_lr_scale"}
+    (study_dir / "study.json").write_text(json.dumps({"config": old}))
+    _check_study_file(study_dir, _config(n_trials=1))  # a study begun before the option ran at 1
+    with pytest.raises(ValueError, match=r"\(element_lr_scale, phase_logits differ\)"):
+        _check_study_file(study_dir, _config(n_trials=1, phase_logits="tied", element_lr_scale=0.1))

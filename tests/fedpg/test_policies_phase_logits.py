@@ -220,3 +220,83 @@ def test_a_shared_row_that_favours_one_level_makes_every_element_play_it():
         policy.phase_shared_logits.copy_(th.tensor([0.0, 8.0, 0.0]))
         actions, _ = policy.predict(np.zeros(5, dtype=np.float32), deterministic=True)
     np.testing.assert_array_equal(actions["ris"], np.ones(M))
+
+
+def test_element_offsets_take_their_own_multiple_of_the_phase_step():
+    policy = _policy(phase_logits="tied", phase_lr_scale=20.0, element_lr_scale=0.1)
+    groups = policy.optimizer.param_groups
+    # the shared row keeps the phase step; the offsets get a third group at 0.1 x it
+    assert [group[LR_SCALE] for group in groups] == [1.0, 20.0, pytest.approx(2.0)]
+    assert [id(p) for p in groups[1]["params"]] == [id(policy.phase_shared_logits)]
+    assert [id(p) for p in groups[2]["params"]] == [id(policy.phase_logits)]
+    update_learning_rate(policy.optimizer, 2e-3)
+    assert [group["lr"] for group in groups] == [2e-3, pytest.approx(4e-2), pytest.approx(4e-3)]
+    # Adam's first step is lr g / (|g| + eps): the offsets move a tenth as far as the row
+    before = {name: p.detach().clone() for name, p in policy.named_parameters()}
+    for p in policy.parameters():
+        p.grad = th.ones_like(p)
+    policy.optimizer.step()
+    moved = {name: float((p.detach() - before[name]).abs().max()) for name, p in policy.named_parameters()}
+    assert moved["phase_shared_logits"] == pytest.approx(4e-2, rel=1e-4)
+    assert moved["phase_logits"] == pytest.approx(4e-3, rel=1e-4)
+    # at 1 (the default) the row and the offsets share one group, as saved models expect
+    assert len(_policy(phase_logits="tied").optimizer.param_groups) == 2
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        (
+            dict(phase_logits="tied", element_lr_scale=0.0),
+            "element_lr_scale must be a finite number > 0, got 0.0",
+        ),
+        (
+            dict(phase_logits="tied", element_lr_scale=True),
+            "element_lr_scale must be a finite number > 0, got True",
+        ),
+        (
+            dict(phase_logits="constant", element_lr_scale=0.1),
+            "element_lr_scale=0.1 needs phase_logits='tied' .* got phase_logits='constant'",
+        ),
+    ],
+)
+def test_element_scale_bad_input_names_the_parameter(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        _policy(**kwargs)
+
+
+def test_fedpg_with_element_scale_saves_and_loads_it_and_continues_exactly():
+    policy_kwargs = dict(net_arch=[16, 8], phase_logits="tied", phase_lr_scale=30.0, element_lr_scale=0.1)
+    model = FedPG(
+        "HybridMlpPolicy",
+        sagin_envs.make_federation(2, seed=0, **SMALL),
+        local_batch=4,
+        master_batch=3,
+        learning_rate=1e-3,
+        policy_kwargs=policy_kwargs,
+        seed=0,
+    )
+    shared, offsets = (
+        model.policy.phase_shared_logits.detach().clone(),
+        model.policy.phase_logits.detach().clone(),
+    )
+    model.learn(total_traces=24)
+    assert [group["lr"] for group in model.policy.optimizer.param_groups] == [
+        1e-3,
+        pytest.approx(3e-2),
+        pytest.approx(3e-3),
+    ]
+    # a few Adam steps: the row moves by about 3e-2 each, the offsets by at most 3e-3 each
+    row_moved = float((model.policy.phase_shared_logits.detach() - shared).abs().max())
+    offsets_moved = float((model.policy.phase_logits.detach() - offsets).abs().max())
+    assert row_moved > 2e-2 and offsets_moved < row_moved / 5
+    assert all(len(p.optimizer.param_groups) == 3 for p in model.node_policies)
+    buffer = io.BytesIO()
+    model.save(buffer)
+    buffer.seek(0)
+    loaded = FedPG.load(buffer, env=sagin_envs.make_federation(2, seed=0, **SMALL))
+    assert loaded.policy.element_lr_scale == 0.1
+    model.learn(total_traces=16, reset_num_timesteps=False)
+    loaded.learn(total_traces=16, reset_num_timesteps=False)
+    for x, y in zip(model.policy.parameters(), loaded.policy.parameters()):
+        np.testing.assert_array_equal(x.detach().numpy(), y.detach().numpy())
