@@ -412,47 +412,36 @@ def test_a_study_of_the_offset_scale_names_it_and_carries_it(tmp_path):
     _check_study_file(study_dir, _config(n_trials=1))  # a study begun before the option read the half-widths
 
 
-def test_a_study_with_a_decaying_step_names_it_and_carries_it_to_every_trial(tmp_path):
-    config = _config(credit="factored-slot", flight="cartesian", phase_logits="tied", lr_floor=0.1)
-    assert config.name == "fedpg-ap-sigmoid-factored-slot-cartesian-tied-floor0.1-test"
-    # a file with a constant step is another study's
-    with pytest.raises(ValueError, match=r"lr_floor=0\.1"):
+@pytest.mark.parametrize(("field", "part"), [("lr_floor", "floor0.1"), ("element_lr_scale", "element0.1")])
+def test_a_fixed_step_setting_names_the_study_and_reaches_every_trial(tmp_path, field, part):
+    # the decaying step (lr_floor) and the tied vector's slower offsets (element_lr_scale)
+    config = _config(credit="factored-slot", flight="cartesian", phase_logits="tied", **{field: 0.1})
+    assert config.name == f"fedpg-ap-sigmoid-factored-slot-cartesian-tied-{part}-test"
+    # a file at the default (1) is another study's
+    with pytest.raises(ValueError, match=rf"{field}=0\.1"):
         baseline_params(config, _baseline_file(tmp_path, "tied"))
-    _, params = baseline_params(config, _baseline_file(tmp_path, "tied", lr_floor=0.1))
-    assert "lr_floor" not in params  # fixed for the study, not searched
+    _, params = baseline_params(config, _baseline_file(tmp_path, "tied", **{field: 0.1}))
+    assert field not in params  # fixed for the study, not searched
     spec = trial_spec(config, params, "x", 100)
-    assert (spec.lr_floor, spec.phase_logits) == (0.1, "tied")
-    assert file_settings(params, config)["lr_floor"] == 0.1  # the best file trains the same runs
+    assert (getattr(spec, field), spec.phase_logits) == (0.1, "tied")
+    assert file_settings(params, config)[field] == 0.1  # the best file trains the same runs
     for bad in (0.0, 1.5):
-        with pytest.raises(ValueError, match="lr_floor"):
-            _config(lr_floor=bad)
-    with pytest.raises(ValueError, match="lr_floor"):
-        _config(method="ppo-local", head=None, credit=None, lr_floor=0.5)
+        with pytest.raises(ValueError, match=rf"{field} must be a number in \(0, 1\]"):
+            _config(phase_logits="tied", **{field: bad})
+    with pytest.raises(ValueError, match=field):
+        _config(method="ppo-local", head=None, credit=None, **{field: 0.5})
     assert _config().name == "fedpg-ap-sigmoid-joint-test"  # the default keeps the earlier names
-
-
-def test_a_study_with_slower_element_offsets_names_it_and_carries_it(tmp_path):
-    config = _config(credit="factored-slot", flight="cartesian", phase_logits="tied", element_lr_scale=0.1)
-    assert config.name == "fedpg-ap-sigmoid-factored-slot-cartesian-tied-element0.1-test"
-    # a file whose offsets take the phase step is another study's
-    with pytest.raises(ValueError, match=r"element_lr_scale=0\.1"):
-        baseline_params(config, _baseline_file(tmp_path, "tied"))
-    _, params = baseline_params(config, _baseline_file(tmp_path, "tied", element_lr_scale=0.1))
-    assert "element_lr_scale" not in params  # fixed for the study, not searched
-    spec = trial_spec(config, params, "x", 100)
-    assert (spec.element_lr_scale, spec.phase_logits) == (0.1, "tied")
-    assert file_settings(params, config)["element_lr_scale"] == 0.1
-    for bad in (0.0, 1.5):
-        with pytest.raises(ValueError, match=r"element_lr_scale must be a number in \(0, 1\]"):
-            _config(phase_logits="tied", element_lr_scale=bad)
-    with pytest.raises(ValueError, match=r"element_lr_scale=0\.1 needs phase_logits='tied'"):
-        _config(phase_logits="constant", element_lr_scale=0.1)
     from sb3_fed.experiments.tuning import _check_study_file
 
     study_dir = tmp_path / "old"
     study_dir.mkdir()
-    old = {k: v for k, v in _config(n_trials=1).to_dict().items() if k != "element_lr_scale"}
+    old = {k: v for k, v in _config(n_trials=1, phase_logits="tied").to_dict().items() if k != field}
     (study_dir / "study.json").write_text(json.dumps({"config": old}))
-    _check_study_file(study_dir, _config(n_trials=1))  # a study begun before the option ran at 1
-    with pytest.raises(ValueError, match=r"\(element_lr_scale, phase_logits differ\)"):
-        _check_study_file(study_dir, _config(n_trials=1, phase_logits="tied", element_lr_scale=0.1))
+    _check_study_file(study_dir, _config(n_trials=1, phase_logits="tied"))  # begun before the option: 1
+    with pytest.raises(ValueError, match=rf"\({field} differ\)"):
+        _check_study_file(study_dir, _config(n_trials=1, phase_logits="tied", **{field: 0.1}))
+
+
+def test_slower_element_offsets_need_the_tied_vector():
+    with pytest.raises(ValueError, match=r"element_lr_scale=0\.1 needs phase_logits='tied'"):
+        _config(phase_logits="constant", element_lr_scale=0.1)

@@ -102,8 +102,10 @@ def test_constant_phases_need_the_hybrid_action():
         FedPolicy(OBS, spaces.Discrete(2), lambda _: 1e-3, phase_logits="constant")
 
 
-def _model(source: str = "constant", **kwargs) -> FedPG:
+def _model(source: str = "constant", element_lr_scale: float = 1.0, **kwargs) -> FedPG:
     policy_kwargs = dict(net_arch=[16, 8], phase_logits=source, phase_lr_scale=30.0)
+    if element_lr_scale != 1.0:
+        policy_kwargs["element_lr_scale"] = element_lr_scale
     return FedPG(
         "HybridMlpPolicy",
         sagin_envs.make_federation(2, seed=0, **SMALL),
@@ -266,16 +268,7 @@ def test_element_scale_bad_input_names_the_parameter(kwargs, match):
 
 
 def test_fedpg_with_element_scale_saves_and_loads_it_and_continues_exactly():
-    policy_kwargs = dict(net_arch=[16, 8], phase_logits="tied", phase_lr_scale=30.0, element_lr_scale=0.1)
-    model = FedPG(
-        "HybridMlpPolicy",
-        sagin_envs.make_federation(2, seed=0, **SMALL),
-        local_batch=4,
-        master_batch=3,
-        learning_rate=1e-3,
-        policy_kwargs=policy_kwargs,
-        seed=0,
-    )
+    model = _model("tied", element_lr_scale=0.1)
     shared, offsets = (
         model.policy.phase_shared_logits.detach().clone(),
         model.policy.phase_logits.detach().clone(),
