@@ -14,10 +14,14 @@ name                   class                                        tolerates f 
 ``"multi_krum"``       :class:`MultiKrum`                           N >= 2f + 3
 ``"fedpg_br"``         :class:`FedPGBRFilter` (FedPG-BR, Alg. 1)    f <= alpha N, alpha < 1/2
 ``"centered_clip"``    :class:`CenteredClipping` (auto radius)      f < N / 2
+``"bucketing"``        :class:`Bucketing` (buckets of 2, centered   what the inner rule tolerates
+                       clipping inside)                             of ceil(N / 2) buckets
 =====================  ===========================================  ==============================
 
 A name gives the rule with its default parameters; pass an instance for others
-(``TrimmedMean(trim=1)``, ``Krum(n_byzantine=3)``, ``FedPGBRFilter(sigma=20.0)``). Subclass
+(``TrimmedMean(trim=1)``, ``Krum(n_byzantine=3)``, ``FedPGBRFilter(sigma=20.0)``); for
+``"bucketing"`` the inner ``rule`` may be a name too (``make_aggregation("bucketing",
+rule="median")``). Subclass
 :class:`AggregationStrategy` for your own rule. See ``docs/modules/byzantine.md``.
 """
 
@@ -26,6 +30,7 @@ from __future__ import annotations
 from typing import Any
 
 from sb3_fed.aggregation_base import AggregationStrategy, MeanAggregation
+from sb3_fed.bucketing import Bucketing
 from sb3_fed.fedpg_br_filter import FedPGBRFilter
 from sb3_fed.robust_aggregation import (
     CenteredClipping,
@@ -39,6 +44,7 @@ from sb3_fed.robust_aggregation import (
 __all__ = [
     "AGGREGATIONS",
     "AggregationStrategy",
+    "Bucketing",
     "CenteredClipping",
     "CoordinateMedian",
     "FedPGBRFilter",
@@ -59,6 +65,7 @@ _REGISTRY: dict[str, type[AggregationStrategy]] = {
     "multi_krum": MultiKrum,
     "fedpg_br": FedPGBRFilter,
     "centered_clip": CenteredClipping,
+    "bucketing": Bucketing,
 }
 
 AGGREGATIONS = tuple(_REGISTRY)
@@ -79,6 +86,8 @@ def make_aggregation(aggregation: str | AggregationStrategy, **kwargs: Any) -> A
         raise ValueError(
             f"aggregation must be one of {AGGREGATIONS} or an AggregationStrategy, got {aggregation!r}"
         )
+    if aggregation == "bucketing" and isinstance(kwargs.get("rule"), str):
+        kwargs = {**kwargs, "rule": make_aggregation(kwargs["rule"])}  # the inner rule by name
     try:
         return _REGISTRY[aggregation](**kwargs)
     except TypeError as error:  # an argument the rule does not take

@@ -137,6 +137,7 @@ AGGREGATION_NAMES = (
     "multi_krum",
     "fedpg_br",
     "centered_clip",
+    "bucketing",
 )
 #: names of :data:`sb3_fed.faults.FAULTS`
 FAULT_NAMES = ("random_noise", "random_action", "sign_flip", "fedpg_attack", "little_is_enough", "crash")

@@ -204,7 +204,8 @@ def test_centered_clipping_bounds_a_node_pull_whatever_it_sends():
 
 
 @pytest.mark.parametrize(
-    "name", ["median", "trimmed_mean", "geometric_median", "multi_krum", "fedpg_br", "centered_clip"]
+    "name",
+    ["median", "trimmed_mean", "geometric_median", "multi_krum", "fedpg_br", "centered_clip"],
 )
 def test_every_robust_rule_resists_planted_outliers(name):
     generator = th.Generator().manual_seed(2)
@@ -228,6 +229,7 @@ def test_make_aggregation_names_and_parameters():
         "multi_krum",
         "fedpg_br",
         "centered_clip",
+        "bucketing",
     )
     for name in AGGREGATIONS:
         rule = make_aggregation(name)
@@ -281,8 +283,10 @@ def test_bad_input_raises_a_clear_error(call, match):
 def test_rules_are_repeatable_and_keep_dtype():
     gradients = th.randn(6, 20, generator=th.Generator().manual_seed(3))
     for name in AGGREGATIONS:
-        rule = make_aggregation(name)
+        # two rules made alike give the same result (bucketing: the same seeded shuffle)
+        rule, twin = make_aggregation(name), make_aggregation(name)
         rule.update_context(16)
-        first, second = rule(gradients), rule(gradients)
+        twin.update_context(16)
+        first, second = rule(gradients), twin(gradients)
         assert first.shape == (20,) and first.dtype == th.float32
         assert th.equal(first, second), name
