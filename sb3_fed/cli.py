@@ -325,11 +325,12 @@ def _cmd_run(args: argparse.Namespace) -> int:
 # --- tune ----------------------------------------------------------------------------------
 
 
-def _cmd_tune(args: argparse.Namespace) -> int:
-    from sb3_fed.experiments.tuning import StudyConfig, run_study, run_study_ray  # deferred: optuna, torch
+def _tune_config(args: argparse.Namespace) -> Any:
+    """The StudyConfig that ``sagin-fed tune``'s flags name."""
+    from sb3_fed.experiments.tuning import StudyConfig  # deferred: optuna, torch
 
     learner = "local_learner" in METHODS[args.method][1]
-    config = StudyConfig(
+    return StudyConfig(
         method=args.method,
         budget=args.budget,
         head=None if learner else args.head,
@@ -348,6 +349,12 @@ def _cmd_tune(args: argparse.Namespace) -> int:
         n_startup_trials=args.startup_trials,
         prune_share=args.prune_share,
     )
+
+
+def _cmd_tune(args: argparse.Namespace) -> int:
+    from sb3_fed.experiments.tuning import run_study, run_study_ray  # deferred: optuna, torch
+
+    config = _tune_config(args)
     if args.backend == "ray":
         if args.workers != 1 or args.storage or args.baseline:
             raise CliError(

@@ -55,3 +55,21 @@ def test_help_lists_the_flags(command, capsys):
         cli.main([command, "--help"])
     out = capsys.readouterr().out
     assert "--head" in out and "--credit" in out
+
+
+def test_tune_flags_fix_the_studys_options():
+    flags = "--method fedpg-ap --budget test --head linear --credit factored-slot --flight cartesian"
+    flags += " --observation relative --offset-scale 50 --phase-logits tied --element-lr-scale 0.1"
+    args = cli.build_parser().parse_args(
+        ["tune", *flags.split(), "--lr-floor", "0.5", "--seeds", "100", "101"]
+    )
+    config = cli._tune_config(args)
+    assert (config.offset_scale, config.element_lr_scale, config.lr_floor) == (50.0, 0.1, 0.5)
+    assert (
+        config.name
+        == "fedpg-ap-linear-factored-slot-cartesian-relative-offset50-tied-element0.1-floor0.5-test"
+    )
+    assert config.seeds == (100, 101)
+    bad = cli.build_parser().parse_args(["tune", "--method", "fedpg-ap", "--element-lr-scale", "0.1"])
+    with pytest.raises(ValueError, match=r"element_lr_scale=0\.1 needs phase_logits='tied'"):
+        cli._tune_config(bad)
