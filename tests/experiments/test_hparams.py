@@ -213,13 +213,11 @@ def test_the_offset_scale_reaches_the_env():
 def test_tuned_beyond_paper_carries_the_options():
     assert hp.default_name("factored-slot") == "tuned-beyond-paper"
     settings = hp.settings_for(hp.load("tuned-beyond-paper"), "paper")
-    # only FedPG-AP was tuned with the options; the other native methods take its earlier values
-    # (the previous file's FedPG-AP entry) until theirs end
+    # only FedPG-AP was tuned with the options; the other native methods take its values until theirs end
     assert set(settings) == {"fedpg-ap", "fedpg-np", "fedpg-fp", "svrpg"}
-    earlier = hp.settings_for(hp.load(ROOT / "results" / "paper-beyond-offset" / "hparams.yml"), "paper")
     for method in ("fedpg-np", "fedpg-fp"):
-        assert settings[method] == earlier["fedpg-ap"]
-    ap_but_nodes = {k: v for k, v in earlier["fedpg-ap"].items() if k != "local_learning_rate"}
+        assert settings[method] == settings["fedpg-ap"]
+    ap_but_nodes = {k: v for k, v in settings["fedpg-ap"].items() if k != "local_learning_rate"}
     assert settings["svrpg"] == ap_but_nodes  # SVRPG has no nodes' step
     spec = RunSpec.from_budget("fedpg-ap", "paper", **settings["fedpg-ap"])
     assert spec.env_kwargs == {"flight": "cartesian", "observation": "relative", "offset_scale": 100.0}
@@ -238,14 +236,15 @@ def test_tuned_beyond_paper_carries_the_options():
     tied = hp.settings_for(hp.load(ROOT / "results" / "paper-beyond-tied" / "hparams.yml"), "paper")
     # that one with the tied vector and the decay, nothing else
     assert tied["fedpg-ap"] == {**relative["fedpg-ap"], "phase_logits": "tied", "lr_floor": 0.1}
-    offset = hp.settings_for(hp.load(ROOT / "results" / "paper-beyond-offset" / "hparams.yml"), "paper")
-    # that one with the offsets on 100 m, nothing else
+    # the current file is that one with the offsets on 100 m, nothing else
     env = {**tied["fedpg-ap"]["env_kwargs"], "offset_scale": 100.0}
-    assert offset["fedpg-ap"] == {**tied["fedpg-ap"], "env_kwargs": env}
-    # the current file: FedPG-AP's own study with the element offsets on 0.1; the others unchanged
-    assert spec.element_lr_scale == 0.1 and settings["fedpg-ap"]["env_kwargs"] == env
-    for method in ("fedpg-np", "fedpg-fp", "svrpg"):
-        assert settings[method] == offset[method], method
+    assert settings["fedpg-ap"] == {**tied["fedpg-ap"], "env_kwargs": env}
+    # pinned for the grid made on it, as each earlier version is
+    assert hp.settings_for(hp.load(ROOT / "results" / "paper-beyond-offset" / "hparams.yml"), "paper") == settings
+    # the grid on FedPG-AP's study's best so far (not shipped): its element offsets on 0.1, the others as here
+    element = hp.settings_for(hp.load(ROOT / "results" / "paper-beyond-element" / "hparams.yml"), "paper")
+    assert element["fedpg-ap"]["element_lr_scale"] == 0.1
+    assert all(element[m] == settings[m] for m in ("fedpg-np", "fedpg-fp", "svrpg"))
 
 
 def test_the_light_copies_of_the_choices_match_the_package():
