@@ -240,7 +240,10 @@ def test_tuned_beyond_paper_carries_the_options():
     env = {**tied["fedpg-ap"]["env_kwargs"], "offset_scale": 100.0}
     assert settings["fedpg-ap"] == {**tied["fedpg-ap"], "env_kwargs": env}
     # pinned for the grid made on it, as each earlier version is
-    assert hp.settings_for(hp.load(ROOT / "results" / "paper-beyond-offset" / "hparams.yml"), "paper") == settings
+    assert (
+        hp.settings_for(hp.load(ROOT / "results" / "paper-beyond-offset" / "hparams.yml"), "paper")
+        == settings
+    )
     # the grid on FedPG-AP's study's best so far (not shipped): its element offsets on 0.1, the others as here
     element = hp.settings_for(hp.load(ROOT / "results" / "paper-beyond-element" / "hparams.yml"), "paper")
     assert element["fedpg-ap"]["element_lr_scale"] == 0.1
