@@ -156,16 +156,12 @@ class StudyConfig:
             set_(self, "offset_scale", scale)
         check_choice("phase_logits", self.phase_logits, PHASE_LOGITS, "sources")
         set_(self, "lr_floor", check_float("lr_floor", self.lr_floor, 0.0, 1.0, low_open=True))
-        key = hp.KEYS["element_lr_scale"]  # the range a hyperparameter file allows
-        element = check_float(
-            "element_lr_scale", self.element_lr_scale, key.low, key.high, low_open=key.low_open
+        # the runs' own rule (the range, tied logits only), as a native run checks it; the local
+        # learners refuse phase_logits below
+        spec = RunSpec.from_budget(
+            "fedpg-ap", self.budget, phase_logits=self.phase_logits, element_lr_scale=self.element_lr_scale
         )
-        if element != 1.0 and self.phase_logits != "tied":
-            raise ValueError(
-                f"element_lr_scale={self.element_lr_scale!r} needs phase_logits='tied' (the element offsets "
-                f"of the tied phase vector), got phase_logits={self.phase_logits!r}"
-            )
-        set_(self, "element_lr_scale", element)
+        set_(self, "element_lr_scale", spec.element_lr_scale)
         if _is_learner(self.method):
             if (
                 self.head not in (None, "sigmoid")
