@@ -27,9 +27,8 @@ from pilot_run import build, report
 
 from sb3_fed import gpomdp
 from sb3_fed.credit import DYNAMIC, FactoredCredit, slot_baselined_rewards
-from sb3_fed.estimators import check_finite, reward_to_go
-from sb3_fed.node_sampling import sample_nodes
-from sb3_fed.stacked import StackedMLP, TraceGrid, factored_loss_fn
+from sb3_fed.estimators import reward_to_go
+from sb3_fed.stacked import TraceGrid
 
 seed = int(sys.argv[1])
 mode = sys.argv[2] if len(sys.argv) > 2 else "prev"
@@ -69,40 +68,46 @@ def flight_weights(node: int, obs, rewards, mask, gamma, eps):
     return slot_baselined_rewards(residual * mask, mask, eps)
 
 
+plain_batched = gpomdp.GPOMDPEstimator._batched_gradients
+
+
+class CapturedGrid(TraceGrid):
+    """The local round's grid, kept so that the credit's weights can read its observations."""
+
+    last: TraceGrid | None = None
+
+    @classmethod
+    def from_traces(cls, traces, n_steps=None):
+        CapturedGrid.last = TraceGrid.from_traces(traces, n_steps=n_steps)
+        return CapturedGrid.last
+
+
 def batched_gradients(self, tasks, epoch):
-    policies = [task.policy for task in tasks]
-    for policy in policies:
-        policy.set_training_mode(False)
-    if self._stacked is None or self._stacked.n_nodes != len(policies):
-        self._stacked = StackedMLP(policies, precision=self.precision)
-    else:
-        self._stacked.load(policies)
-    stacked = self._stacked
-    traces, activations = sample_nodes(
-        [task.vec_env for task in tasks], stacked, [task.seeds for task in tasks], self.max_episode_steps
-    )
-    n_traces = traces[0].n_traces
-    grid = TraceGrid.from_traces(traces, n_steps=activations.n_rows // n_traces)
+    # the package's round, with the credit's weights wrapped for its duration: the node whose
+    # rewards they get (a view of the grid's row n) takes the state baseline on its flight row
     assert isinstance(self.credit, FactoredCredit)
     dyn = self.credit.kinds.index(DYNAMIC)
-    rows = []
-    for n, task in enumerate(tasks):
-        w = self.credit.weights(
-            grid.rewards[n], grid.mask[n], self.gamma, self.normalize_advantage, self.advantage_eps
-        ).clone()
-        w[dyn] = flight_weights(
-            task.node, grid.observations[n], grid.rewards[n], grid.mask[n], self.gamma, self.advantage_eps
-        ).to(w.dtype)
-        rows.append(w)
-    weights = th.stack(rows)
-    loss_fn = factored_loss_fn(stacked.action_dist, grid.actions, weights, grid.mask)
-    gradients, losses = stacked.gradients(activations, loss_fn)
-    for row, task in enumerate(tasks):
-        check_finite(losses[row], f"node {task.node}, stage 'local loss' (epoch {epoch})")
-        check_finite(gradients[row], f"node {task.node}, stage 'local gradients' (epoch {epoch})")
-    return traces, gradients, [float(loss) for loss in losses]
+    plain_weights = self.credit.weights
+
+    def weights(rewards, mask, gamma, normalize=True, eps=1e-8, discount_weighting=False):
+        w = plain_weights(rewards, mask, gamma, normalize, eps, discount_weighting)
+        grid = CapturedGrid.last
+        rows = [n for n in range(len(tasks)) if grid.rewards[n].data_ptr() == rewards.data_ptr()]
+        if len(rows) != 1:
+            return w
+        n = rows[0]
+        w = w.clone()
+        w[dyn] = flight_weights(tasks[n].node, grid.observations[n], rewards, mask, gamma, eps).to(w.dtype)
+        return w
+
+    self.credit.weights = weights
+    try:
+        return plain_batched(self, tasks, epoch)
+    finally:
+        del self.credit.weights
 
 
+gpomdp.TraceGrid = CapturedGrid
 gpomdp.GPOMDPEstimator._batched_gradients = batched_gradients
 fed, model = build(seed)
 t = time.time()
