@@ -999,8 +999,10 @@ BYZANTINE_CARTPOLE_RULES = (
 BYZANTINE_SAGIN_ATTACKS = ("sign_flip", "random_noise", "random_action", "little_is_enough")
 #: the rules of its SAGIN part: the mean and the two rules that reached 450 in the CartPole pilot,
 #: with the coordinate-wise median as the cheap baseline; centered clipping was added once the first
-#: sign-flip runs showed the selecting rules keep the attacker (its hotspots' honest gradients differ)
-BYZANTINE_SAGIN_RULES = ("mean", "fedpg_br", "multi_krum", "median", "centered_clip")
+#: sign-flip runs showed the selecting rules keep the attacker (its hotspots' honest gradients differ),
+#: and bucketing (over centered clipping) once no rule kept 90 % under sign flipping: it is built for
+#: nodes whose honest gradients differ
+BYZANTINE_SAGIN_RULES = ("mean", "fedpg_br", "multi_krum", "median", "centered_clip", "bucketing")
 #: the faulty nodes: 3 of FedPG-BR's 10 agents (nodes 0-2, the pilot's), 1 of the SAGIN hotspots (node 0)
 BYZANTINE_CARTPOLE_NODES = (0, 1, 2)
 BYZANTINE_SAGIN_NODES = (0,)

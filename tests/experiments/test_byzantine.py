@@ -93,7 +93,7 @@ def test_bad_byzantine_settings_are_refused(changes, match):
 
 def test_the_grid_is_fedpg_br_setting_and_the_sagin_one():
     experiment = EXPERIMENTS["byzantine"]
-    assert len(experiment.groups) == 5 * 8 + 5 * 5
+    assert len(experiment.groups) == 5 * 8 + 5 * 6
     specs = {s.run_id: s for s in experiment.runs("paper")}
     cart = specs["cartpole-sign_flip-fedpg_br_seed0"]
     assert cart.env_id == CARTPOLE and cart.n_hotspots == 10 and cart.net_arch == (16, 16)
@@ -102,6 +102,7 @@ def test_the_grid_is_fedpg_br_setting_and_the_sagin_one():
     assert cart.faults == ((0, "sign_flip"), (1, "sign_flip"), (2, "sign_flip"))
     assert sum(s.env_id == CARTPOLE for s in specs.values()) == 40 * BUDGETS["paper"].cartpole_seeds
     assert specs["sagin-sign_flip-centered_clip_seed4"].aggregation == "centered_clip"
+    assert specs["sagin-little_is_enough-bucketing_seed4"].aggregation == "bucketing"
     sagin = specs["sagin-little_is_enough-multi_krum_seed4"]
     assert sagin.n_hotspots == 5 and sagin.faults == ((0, "little_is_enough"),) and sagin.method == "fedpg-ap"
     assert sagin.faulty_nodes == (0,) and cart.faulty_nodes == (0, 1, 2)
