@@ -1,15 +1,18 @@
 SAGIN-Hotspot-v0:
-  fedpg-ap:  # sagin-fed tune study fedpg-ap-linear-factored-slot-cartesian-relative-constant-paper: best of 13 complete and 3 pruned trials (trial 6), mean validated rate 960.6 kbps on tuning seeds 100, 101, 102
+  fedpg-ap:  # sagin-fed tune study fedpg-ap-linear-factored-slot-cartesian-relative-offset100-tied-element0.1-floor0.1-paper: best of 16 complete and 0 pruned trials (trial 4), mean validated rate 1092 kbps on tuning seeds 100, 101, 102
     head: linear
     credit: factored-slot
-    learning_rate: 0.0007338528297475621
-    gamma: 0.9
-    adam_beta1: 0.5
-    adam_beta2: 0.9999
-    adam_eps: 1.8680357711025665e-08
-    head_gain: 0.6111447969124154
-    phase_lr_scale: 247.63985677353782
-    iw_clip: null
-    phase_logits: constant
+    learning_rate: 0.00030043583785920334
+    gamma: 0.995
+    iw_clip: 2.3545210651297124
+    adam_beta1: 0.9
+    adam_beta2: 0.999
+    adam_eps: 9.148898347168616e-05
+    head_gain: 0.032425952848348864
+    phase_lr_scale: 115.39875682936615
+    phase_logits: tied
+    element_lr_scale: 0.1
+    lr_floor: 0.1
     flight: cartesian
     observation: relative
+    offset_scale: 100.0
