@@ -1,6 +1,7 @@
 # Pinned: the settings of results/paper-beyond-element, the evaluation grid run on trial 4 of FedPG-AP's
-# unfinished study with every option (FedPG-AP only; the other entries are the shipped file's). Not
-# shipped: tuned-beyond-paper keeps the previous values until the study ends (docs/tuning.md). The
+# study with every option (FedPG-AP only; the other entries are the shipped file's). Trial 4 stayed
+# the study's best when it ended (16 trials) and is not shipped: its margin on the tuning seeds is
+# inside the repeat spread and its sampled policy is far worse there (docs/tuning.md, item 2). The
 # header below is the one it had while it was briefly the shipped file.
 # FedPG-AP with the options beyond the paper (docs/tuning.md, "What holds the learned policies
 # back"): the env's Cartesian flight (flight: cartesian), the users' offsets from the UAV in the state,

@@ -244,7 +244,7 @@ def test_tuned_beyond_paper_carries_the_options():
         hp.settings_for(hp.load(ROOT / "results" / "paper-beyond-offset" / "hparams.yml"), "paper")
         == settings
     )
-    # the grid on FedPG-AP's study's best so far (not shipped): its element offsets on 0.1, the others as here
+    # the grid on FedPG-AP's study's best (not shipped): its element offsets on 0.1, the others as here
     element = hp.settings_for(hp.load(ROOT / "results" / "paper-beyond-element" / "hparams.yml"), "paper")
     assert element["fedpg-ap"]["element_lr_scale"] == 0.1
     assert all(element[m] == settings[m] for m in ("fedpg-np", "fedpg-fp", "svrpg"))
