@@ -27,15 +27,22 @@ def main() -> None:
     parser.add_argument("results", help="the results folder holding byzantine/")
     args = parser.parse_args()
     runs = load_runs(args.results, "byzantine")
+    references: dict[tuple[int, ...], tuple[np.ndarray, np.ndarray]] = {}
+
+    def attack_free(faulty: tuple[int, ...]) -> tuple[np.ndarray, np.ndarray]:
+        """The attack-free curve on the nodes outside ``faulty``: traces, best value reached so far."""
+        if faulty not in references:
+            free = [honest_reward(r, set(faulty)) for r in runs["sagin-none-mean"]]
+            traces, mean, _ = curve_mean_std(free, "honest_reward", GRID)
+            references[faulty] = traces, np.maximum.accumulate(mean)
+        return references[faulty]
+
     print("| cell | runs | honest reward, last 2,000 traces | attack-free reached it at (traces) |")
     print("|---|---:|---:|---:|")
     for group, cell in runs.items():
         if not group.startswith("sagin-") or group.startswith("sagin-none-") or not cell:
             continue
-        faulty = set(cell[0].spec.faulty_nodes)
-        free = [honest_reward(r, faulty) for r in runs["sagin-none-mean"]]
-        traces, free_mean, _ = curve_mean_std(free, "honest_reward", GRID)
-        reached = np.maximum.accumulate(free_mean)  # the first time the curve reaches a value
+        traces, reached = attack_free(tuple(cell[0].spec.faulty_nodes))
         x, mean, _ = curve_mean_std([honest_reward(r) for r in cell], "honest_reward", GRID)
         last = float(mean[x >= x[-1] - LAST].mean())
         at = float(np.interp(last, reached, traces))

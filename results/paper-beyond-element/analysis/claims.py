@@ -30,12 +30,12 @@ def main() -> None:
     )
     print("|---|---:|---:|---|---|")
     for group, runs in load_runs(args.results, "training_comparison").items():
-        finals = np.array([final_window_mean(r.metrics, "total_reward", window) for r in runs])
+        final = {r.run_id: final_window_mean(r.metrics, "total_reward", window) for r in runs}
+        finals = np.array(list(final.values()))
         first = np.mean([r.metrics["total_reward"][0] for r in runs])
         median, worst = median_and_worst(runs, window)
         cells = [
-            f"{run.spec.seed}, {run.metrics['total_reward'].max():,.0f} / "
-            f"{final_window_mean(run.metrics, 'total_reward', window):,.0f}"
+            f"{run.spec.seed}, {run.metrics['total_reward'].max():,.0f} / {final[run.run_id]:,.0f}"
             for run in (median, worst)
         ]
         print(
