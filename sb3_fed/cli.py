@@ -309,6 +309,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
         address=args.address,
     )
     _check_backend(args)
+    if args.groups is not None and args.experiment == "all":
+        raise SystemExit(f"{PROG} run: --groups selects groups of one experiment, not of 'all'")
     with contextlib.ExitStack() as stack:
         if args.backend == "ray":
             _enter_ray(stack, args)
@@ -316,7 +318,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
             for name, results in run_all(**common).items():
                 _print_results(name, results, args.out, args.threshold_mode)
         else:
-            results = run_experiment(args.experiment, **common)
+            results = run_experiment(args.experiment, groups=args.groups, **common)
             _print_results(args.experiment, results, args.out, args.threshold_mode)
     print(f"results in {args.out}; plot with `{PROG} plot FIGURE --results {args.out}`")
     return 0
@@ -723,6 +725,13 @@ def build_parser() -> argparse.ArgumentParser:
         "--seeds", type=positive_int, help="seeds 0 .. N-1 per group (default: the budget's, paper 5)"
     )
     run.add_argument("--out", default="results", help="results folder (default results)")
+    run.add_argument(
+        "--groups",
+        nargs="+",
+        metavar="PATTERN",
+        help="run only the groups whose ids match these shell patterns, the first pattern's first, e.g. "
+        "'sagin-sign_flip-*' 'sagin-none-mean' (a pattern that matches none lists the ids); default: every group",
+    )
     run.add_argument(
         "--workers",
         type=positive_int,

@@ -417,13 +417,15 @@ class RunSpec:
         ``"multi_krum"``, ``"fedpg_br"``); FedPG methods only
     :param faults: faulty nodes, ``((node, fault name), ...)`` (a dict is accepted too), sorted by
         node; names of :data:`sb3_fed.faults.FAULTS` (``FedPG(faults=...)``); FedPG methods only
+    :param node_momentum: beta of the nodes' momentum (``FedPG(node_momentum=...)``, beyond the
+        paper), in [0, 1); 0: the nodes send their gradients (the paper). FedPG methods only
     :param greedy_eval_every: every this many epochs (and after the last), the greedy
         (deterministic) return of the global policy over ``greedy_eval_episodes`` fresh episodes,
         recorded as ``greedy_return`` in ``metrics.csv``; 0: none. CartPole only. Evaluating draws
         nothing from the model's generators, so it does not change the training
     :param greedy_eval_episodes: episodes per greedy evaluation (seeded by run seed and epoch)
 
-    The fourteen fields above came after the first stored results: at their defaults (the values
+    The fields from ``output_activation`` to ``greedy_eval_episodes`` came after the first stored results: at their defaults (the values
     those results ran with, :data:`LATER_FIELDS`) they are left out of the config hash; the
     native-estimator ones are refused for the local-learner methods.
 
@@ -465,6 +467,7 @@ class RunSpec:
     env_id: str = "sagin"
     aggregation: str = "mean"
     faults: tuple[tuple[int, str], ...] = ()
+    node_momentum: float = 0.0
     greedy_eval_every: int = 0
     greedy_eval_episodes: int = 10
     experiment: str = "train"
@@ -492,6 +495,7 @@ class RunSpec:
         "env_id": "sagin",
         "aggregation": "mean",
         "faults": (),
+        "node_momentum": 0.0,
         "greedy_eval_every": 0,
         "greedy_eval_episodes": 10,
     }
@@ -511,7 +515,7 @@ class RunSpec:
         "lr_floor",
     )
     #: of :data:`LATER_FIELDS`, those of FedPG's server and federation (not SVRPG's, not a local learner's)
-    FEDPG_FIELDS = ("env_id", "aggregation", "faults", "greedy_eval_every")
+    FEDPG_FIELDS = ("env_id", "aggregation", "faults", "node_momentum", "greedy_eval_every")
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
@@ -631,7 +635,7 @@ class RunSpec:
             )
 
     def _check_byzantine_fields(self) -> None:
-        """Validate ``env_id``'s companions: ``aggregation``, ``faults`` and the greedy evaluation."""
+        """Validate ``env_id``'s companions: ``aggregation``, ``faults``, ``node_momentum`` and the greedy evaluation."""
         set_ = object.__setattr__
         check_choice("aggregation", self.aggregation, AGGREGATION_NAMES, "rules")
         faults = self.faults
@@ -650,6 +654,10 @@ class RunSpec:
         if len(set(nodes)) != len(nodes):
             raise ValueError(f"faults: each node can carry one fault, got nodes {nodes}")
         set_(self, "faults", tuple(sorted(checked)))
+        momentum = self.node_momentum
+        if isinstance(momentum, bool) or not isinstance(momentum, int | float) or not 0 <= momentum < 1:
+            raise ValueError(f"node_momentum must be a number in [0, 1), got {momentum!r}")
+        set_(self, "node_momentum", float(momentum))
         set_(self, "greedy_eval_every", check_int("greedy_eval_every", self.greedy_eval_every, low=0))
         set_(
             self, "greedy_eval_episodes", check_int("greedy_eval_episodes", self.greedy_eval_episodes, low=1)
@@ -788,6 +796,7 @@ class Group:
         :data:`CARTPOLE_SETTINGS`, at the budget's ``cartpole_*`` sizes)
     :param aggregation: the server's rule (:attr:`RunSpec.aggregation`)
     :param faults: ``((node, fault name), ...)`` (:attr:`RunSpec.faults`)
+    :param node_momentum: the nodes' momentum (:attr:`RunSpec.node_momentum`)
     :param n_nodes: N of its runs (None: the budget's ``n_hotspots``, or 10 on CartPole)
     """
 
@@ -799,6 +808,7 @@ class Group:
     env_id: str = "sagin"
     aggregation: str = "mean"
     faults: tuple[tuple[int, str], ...] = ()
+    node_momentum: float = 0.0
     n_nodes: int | None = None
 
     def spec_fields(self, budget: Budget) -> dict[str, Any]:
@@ -815,6 +825,8 @@ class Group:
             out["aggregation"] = self.aggregation
         if self.faults:
             out["faults"] = self.faults
+        if self.node_momentum:
+            out["node_momentum"] = self.node_momentum
         return out
 
     def n_seeds(self, budget: Budget, byzantine: bool = False) -> int:
@@ -945,6 +957,8 @@ class Experiment:
                 entry["aggregation"] = group.aggregation
             if group.faults:
                 entry["faults"] = [list(pair) for pair in group.faults]
+            if group.node_momentum:
+                entry["node_momentum"] = group.node_momentum
             groups.append(entry)
         return {
             "config_version": CONFIG_VERSION,
@@ -1003,41 +1017,61 @@ BYZANTINE_SAGIN_ATTACKS = ("sign_flip", "random_noise", "random_action", "little
 #: and bucketing (over centered clipping) once no rule kept 90 % under sign flipping: it is built for
 #: nodes whose honest gradients differ
 BYZANTINE_SAGIN_RULES = ("mean", "fedpg_br", "multi_krum", "median", "centered_clip", "bucketing")
+#: the SAGIN rules run once more with node momentum (group rule ``momentum_RULE``), added once no
+#: rule kept 90 % under sign flipping or "a little is enough": centered clipping, the pairing of
+#: Karimireddy et al. (2021), at their beta (:data:`BYZANTINE_NODE_MOMENTUM`, not tuned here)
+BYZANTINE_SAGIN_MOMENTUM_RULES = ("centered_clip",)
+BYZANTINE_NODE_MOMENTUM = 0.9
 #: the faulty nodes: 3 of FedPG-BR's 10 agents (nodes 0-2, the pilot's), 1 of the SAGIN hotspots (node 0)
 BYZANTINE_CARTPOLE_NODES = (0, 1, 2)
 BYZANTINE_SAGIN_NODES = (0,)
 
 
 def _byzantine_groups() -> tuple[Group, ...]:
-    """CartPole: no attack and each attack x every rule; SAGIN: the same with the SAGIN rules.
+    """CartPole: no attack and each attack x every rule; SAGIN: the same with the SAGIN rules, then
+    with the momentum rules (node momentum, :data:`BYZANTINE_NODE_MOMENTUM`).
 
-    Group ids are ``ENV-ATTACK-RULE`` (``ATTACK`` is ``none`` without faults), e.g.
-    ``cartpole-sign_flip-fedpg_br`` or ``sagin-none-mean``.
+    Group ids are ``ENV-ATTACK-RULE`` (``ATTACK`` is ``none`` without faults, ``RULE`` is
+    ``momentum_RULE`` with node momentum), e.g. ``cartpole-sign_flip-fedpg_br``, ``sagin-none-mean``
+    or ``sagin-sign_flip-momentum_centered_clip``.
     """
     groups = []
-    for env, env_id, method, rules, nodes, attacks in (
+    for env, env_id, method, rules, momentum_rules, nodes, attacks in (
         (
             "cartpole",
             CARTPOLE,
             "fedpg-np",
             BYZANTINE_CARTPOLE_RULES,
+            (),
             BYZANTINE_CARTPOLE_NODES,
             BYZANTINE_ATTACKS,
         ),
-        ("sagin", "sagin", "fedpg-ap", BYZANTINE_SAGIN_RULES, BYZANTINE_SAGIN_NODES, BYZANTINE_SAGIN_ATTACKS),
+        (
+            "sagin",
+            "sagin",
+            "fedpg-ap",
+            BYZANTINE_SAGIN_RULES,
+            BYZANTINE_SAGIN_MOMENTUM_RULES,
+            BYZANTINE_SAGIN_NODES,
+            BYZANTINE_SAGIN_ATTACKS,
+        ),
     ):
         for attack in ("none", *attacks):
             faults = () if attack == "none" else tuple((node, attack) for node in nodes)
-            for rule in rules:
-                label = f"{rule} ({attack})" if attack != "none" else f"{rule} (no attack)"
+            where = f"({attack})" if attack != "none" else "(no attack)"
+            variants = [(rule, rule, 0.0) for rule in rules]
+            variants += [(f"momentum_{rule}", rule, BYZANTINE_NODE_MOMENTUM) for rule in momentum_rules]
+            for name, rule, momentum in variants:
+                label = f"{rule}, node momentum {momentum:g} {where}" if momentum else f"{rule} {where}"
                 groups.append(
                     Group(
-                        f"{env}-{attack}-{rule}",
+                        f"{env}-{attack}-{name}",
                         label,
                         method,
                         env_id=env_id,
                         aggregation=rule,
                         faults=faults,
+                        node_momentum=momentum,
                         n_nodes=10 if env == "cartpole" else 5,
                     )
                 )

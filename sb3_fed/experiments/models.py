@@ -98,6 +98,8 @@ def build_model(
         settings["aggregation"] = spec.aggregation
     if spec.faults:
         settings["faults"] = dict(spec.faults)
+    if spec.node_momentum:
+        settings["node_momentum"] = spec.node_momentum
     model = cls(
         policy,
         federation,

@@ -26,6 +26,7 @@ The pieces, each in its own module (all names are re-exported here):
 
 from __future__ import annotations
 
+import fnmatch
 import multiprocessing
 import os
 import signal
@@ -254,6 +255,7 @@ def run_experiment(
     backend: str = "local",
     address: str | None = None,
     settings: Mapping[str, Mapping[str, Any]] | None = None,
+    groups: Sequence[str] | None = None,
 ) -> list[RunResult]:
     """Run one experiment of :data:`~sb3_fed.experiments.grid.EXPERIMENTS` into ``out``.
 
@@ -278,6 +280,8 @@ def run_experiment(
     :param settings: method -> :class:`~sb3_fed.experiments.grid.RunSpec` fields replacing the
         budget's (a hyperparameter file's, :func:`sb3_fed.experiments.hparams.settings_for`); None:
         the budget's settings, i.e. the stored grid's
+    :param groups: run only the groups whose ids match one of these shell patterns
+        (:func:`select_groups`), those of the first pattern first; None: every group
     :return: the runs' results (empty for ``system_model``)
     :raises ResultsMismatchError: if ``out`` holds results of another config
     :raises RunFailedError: if runs failed (the others are done)
@@ -287,6 +291,10 @@ def run_experiment(
     threshold_mode = experiment.mode(threshold_mode)
     budget = get_budget(budget)
     exp_dir = experiment_dir(out, experiment, threshold_mode)
+    if groups is not None and experiment.kind != "training":
+        raise ValueError(
+            f"groups selects runs of a training experiment; {experiment.name!r} is a {experiment.kind} experiment"
+        )
     if experiment.kind == "system":
         check_manifest(exp_dir, experiment.manifest(budget, threshold_mode))
         run_system_model(exp_dir, budget, progress=progress)
@@ -309,9 +317,33 @@ def run_experiment(
         run_validation(out, budget, threshold_mode, progress=progress)
         run_seed_validation(out, budget, threshold_mode, progress=progress)
         return results
-    check_manifest(exp_dir, experiment.manifest(budget, threshold_mode))
     specs = experiment.runs(budget, seeds, threshold_mode, settings)
+    if groups is not None:  # a bad pattern fails before anything is written
+        specs = select_groups(specs, groups)
+    check_manifest(exp_dir, experiment.manifest(budget, threshold_mode))
     return run_backend(specs, exp_dir, workers=workers, progress=progress, address=address)
+
+
+def select_groups(specs: Sequence[RunSpec], patterns: Sequence[str]) -> list[RunSpec]:
+    """The runs of the groups that match ``patterns``, in the patterns' order.
+
+    :param specs: an experiment's runs, in grid order
+    :param patterns: shell patterns of group ids (``fnmatch``), e.g. ``"sagin-sign_flip-*"``; the runs
+        of the first pattern's groups come first, each run once
+    :return: the selected runs
+    :raises ValueError: if no pattern is given, or one matches no group (the message lists the groups)
+    """
+    if isinstance(patterns, str) or not patterns:
+        raise ValueError(f"groups must be a non-empty list of group-id patterns, got {patterns!r}")
+    selected: dict[str, RunSpec] = {}
+    known = list(dict.fromkeys(spec.group for spec in specs))
+    for pattern in patterns:
+        matched = [spec for spec in specs if fnmatch.fnmatchcase(spec.group, pattern)]
+        if not matched:
+            raise ValueError(f"groups: pattern {pattern!r} matches no group; groups: {', '.join(known)}")
+        for spec in matched:
+            selected.setdefault(spec.run_id, spec)
+    return list(selected.values())
 
 
 def run_all(

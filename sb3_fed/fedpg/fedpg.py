@@ -77,6 +77,7 @@ from sb3_fed.local_learners import (
 )
 from sb3_fed.local_round import LocalEstimator, LocalRound, NodeTask
 from sb3_fed.master import MasterStep
+from sb3_fed.node_momentum import NodeMomentum, make_node_momentum
 from sb3_fed.personalization import (
     PersonalizationResult,
     PersonalizationStrategy,
@@ -179,6 +180,11 @@ class FederatedPolicyGradient(FederatedAlgorithm):
         ``random_action`` node acts uniformly at random) and sends what its fault makes of its
         gradient (nothing, for a crash). Checked against what ``aggregation`` tolerates. See
         ``docs/modules/byzantine.md``.
+    :param node_momentum: None (the paper: each node sends its gradient mu_n), a weight beta in
+        [0, 1) or a :class:`~sb3_fed.node_momentum.NodeMomentum`: each node then sends the momentum
+        m_n = beta m_n + (1 - beta) mu_n of its gradients (Karimireddy et al., 2021), before any
+        fault acts on it; the aggregation rule (Alg. 1 line 13) and the personalisation (Alg. 2)
+        see the momenta. Beyond the paper, made for the robust rules (``docs/modules/byzantine.md``).
     :param node_seeding: ``"sequential"`` (default): the seeds of every batch come from the model's
         generator in a fixed order; ``"per_node"``: node n's batch of epoch c is seeded from
         (seed, n, c) alone, the scheme of the Flower federation, which then matches this model exactly.
@@ -255,6 +261,7 @@ class FederatedPolicyGradient(FederatedAlgorithm):
         inner_loop: str = "scsg",
         aggregation: str | AggregationStrategy = "mean",
         faults: dict[int, Any] | None = None,
+        node_momentum: float | NodeMomentum | None = None,
         node_seeding: str = "sequential",
         credit: str = "joint",
         local_learner: type[OnPolicyAlgorithm] | None = None,
@@ -277,6 +284,7 @@ class FederatedPolicyGradient(FederatedAlgorithm):
         # Validate everything first, so a bad argument fails before any env is built.
         personalization_strategy = make_personalization(personalization, e0, thresholds, threshold_mode)
         aggregation_strategy = make_aggregation(aggregation)
+        node_momentum_strategy = make_node_momentum(node_momentum)
         if faults is not None and not isinstance(faults, dict):
             raise ValueError(f"faults must be a dict {{node: fault}} or None, got {type(faults).__name__}")
         if master not in MASTERS:
@@ -360,6 +368,8 @@ class FederatedPolicyGradient(FederatedAlgorithm):
         self.local_update = local_update
         self.aggregation = aggregation
         self.faults = faults
+        self.node_momentum = node_momentum
+        self.node_momentum_strategy = node_momentum_strategy
         self._fault_seed: int | None = None
         self.local_learner = local_learner
         self.local_learner_kwargs = local_learner_kwargs
@@ -391,6 +401,8 @@ class FederatedPolicyGradient(FederatedAlgorithm):
             faults = {int(k) if isinstance(k, str) and k.isdigit() else k: v for k, v in faults.items()}
             self.faults = faults
         self._faults = make_faults(faults, self.n_nodes, self.aggregation_strategy)
+        if getattr(self, "node_momentum_strategy", None) is not None:  # older models have none
+            self.node_momentum_strategy.setup(self.n_nodes)
         if self._faults and getattr(self, "_fault_seed", None) is None:
             # not drawn from the model's generator: the honest part of a run stays the fault-free run's
             entropy = np.random.SeedSequence().entropy if self.seed is None else int(self.seed)
@@ -456,11 +468,15 @@ class FederatedPolicyGradient(FederatedAlgorithm):
     def local_round(self) -> LocalRound:
         """
         Alg. 1 lines 4-11: compose every node's personalised policy, then the local estimator's round;
-        faulty nodes (``faults``) then send what their fault makes of their gradients.
+        with ``node_momentum`` each node turns its gradient into its momentum, then faulty nodes
+        (``faults``) send what their fault makes of that.
 
-        :return: What the nodes send (gradients mu_n, losses, rewards, counts).
+        :return: What the nodes send (gradients mu_n or momenta m_n, losses, rewards, counts).
         """
         local = super().local_round()
+        momentum = getattr(self, "node_momentum_strategy", None)
+        if momentum is not None:
+            local.gradients = momentum(local.gradients, local.nodes)
         return self._send(local) if self._faults else local
 
     def _node_task(self, node: int) -> NodeTask:

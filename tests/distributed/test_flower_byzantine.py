@@ -45,7 +45,9 @@ class _Epochs(FedCallback):
         return True
 
 
-def _in_process(faults: dict, aggregation: str, epochs: int = ROUNDS) -> tuple[FedPG, _Epochs]:
+def _in_process(
+    faults: dict, aggregation: str, epochs: int = ROUNDS, node_momentum: float | None = None
+) -> tuple[FedPG, _Epochs]:
     """FedPG as build_model makes SPEC's, with node_seeding='per_node', faults and a rule, in this process."""
     model = FedPG(
         "HybridMlpPolicy",
@@ -64,6 +66,7 @@ def _in_process(faults: dict, aggregation: str, epochs: int = ROUNDS) -> tuple[F
         node_seeding="per_node",
         faults=faults,
         aggregation=aggregation,
+        node_momentum=node_momentum,
     )
     recorder = _Epochs(epochs)
     model.learn(total_traces=SPEC.total_traces, callback=recorder)
@@ -187,6 +190,23 @@ def test_a_sign_flipping_client_under_the_median_matches_in_process_fedpg(tmp_pa
     assert not all(
         th.equal(a, b)
         for a, b in zip(server.policy.state_dict().values(), honest.policy.state_dict().values())
+    )
+
+
+def test_a_sign_flipping_client_with_node_momentum_matches_in_process_fedpg(tmp_path):
+    spec = SPEC.replace(node_momentum=0.9)
+    run = run_flower_simulation(
+        spec, output_dir=tmp_path, num_rounds=ROUNDS, aggregation="centered_clip", faults={1: "sign_flip"}
+    )
+    assert run.missing == {}
+    server = run.load_model()
+    reference, epochs = _in_process({1: "sign_flip"}, "centered_clip", node_momentum=0.9)
+    _assert_same_run(run, server, reference, epochs.rewards)
+    # and the momentum changed the run
+    plain, _ = _in_process({1: "sign_flip"}, "centered_clip")
+    assert not all(
+        th.equal(a, b)
+        for a, b in zip(server.policy.state_dict().values(), plain.policy.state_dict().values())
     )
 
 

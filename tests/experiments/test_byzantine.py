@@ -57,11 +57,14 @@ def test_the_names_are_the_registries():
 
 def test_new_fields_at_their_defaults_keep_the_hash():
     spec = RunSpec.from_budget("fedpg-ap", "quick")
-    same = spec.replace(env_id="sagin", aggregation="mean", faults=(), greedy_eval_every=0)
+    same = spec.replace(env_id="sagin", aggregation="mean", faults=(), node_momentum=0, greedy_eval_every=0)
     assert same.config_hash() == spec.config_hash()
-    assert not {"env_id", "aggregation", "faults", "greedy_eval_every"} & set(spec.fingerprint())
+    assert not {"env_id", "aggregation", "faults", "node_momentum", "greedy_eval_every"} & set(
+        spec.fingerprint()
+    )
     assert spec.replace(aggregation="median").config_hash() != spec.config_hash()
     assert spec.replace(faults=((0, "sign_flip"),)).config_hash() != spec.config_hash()
+    assert spec.replace(node_momentum=0.9).config_hash() != spec.config_hash()
 
 
 def test_faults_are_normalised_and_round_trip():
@@ -82,6 +85,9 @@ def test_faults_are_normalised_and_round_trip():
         ({"env_id": CARTPOLE}, "leave them empty with env_id='CartPole-v1'"),
         ({"greedy_eval_every": 2}, "greedy_eval_every applies to env_id='CartPole-v1' only"),
         ({"method": "svrpg", "aggregation": "median"}, "aggregation apply to the native FedPG methods"),
+        ({"method": "svrpg", "node_momentum": 0.5}, "node_momentum apply to the native FedPG methods"),
+        ({"node_momentum": 1.0}, r"node_momentum must be a number in \[0, 1\), got 1.0"),
+        ({"node_momentum": "0.9"}, r"node_momentum must be a number in \[0, 1\)"),
         ({"greedy_eval_episodes": 0}, r"greedy_eval_episodes must be"),
     ],
 )
@@ -93,7 +99,7 @@ def test_bad_byzantine_settings_are_refused(changes, match):
 
 def test_the_grid_is_fedpg_br_setting_and_the_sagin_one():
     experiment = EXPERIMENTS["byzantine"]
-    assert len(experiment.groups) == 5 * 8 + 5 * 6
+    assert len(experiment.groups) == 5 * 8 + 5 * (6 + 1)
     specs = {s.run_id: s for s in experiment.runs("paper")}
     cart = specs["cartpole-sign_flip-fedpg_br_seed0"]
     assert cart.env_id == CARTPOLE and cart.n_hotspots == 10 and cart.net_arch == (16, 16)
@@ -103,6 +109,11 @@ def test_the_grid_is_fedpg_br_setting_and_the_sagin_one():
     assert sum(s.env_id == CARTPOLE for s in specs.values()) == 40 * BUDGETS["paper"].cartpole_seeds
     assert specs["sagin-sign_flip-centered_clip_seed4"].aggregation == "centered_clip"
     assert specs["sagin-little_is_enough-bucketing_seed4"].aggregation == "bucketing"
+    momentum = specs["sagin-sign_flip-momentum_centered_clip_seed2"]
+    assert momentum.aggregation == "centered_clip" and momentum.node_momentum == 0.9
+    assert momentum.label == "centered_clip, node momentum 0.9 (sign_flip)"
+    assert specs["sagin-sign_flip-centered_clip_seed2"].node_momentum == 0.0
+    assert not any(s.node_momentum for s in specs.values() if s.env_id == CARTPOLE)
     sagin = specs["sagin-little_is_enough-multi_krum_seed4"]
     assert sagin.n_hotspots == 5 and sagin.faults == ((0, "little_is_enough"),) and sagin.method == "fedpg-ap"
     assert sagin.faulty_nodes == (0,) and cart.faulty_nodes == (0, 1, 2)
@@ -114,6 +125,9 @@ def test_the_grid_is_fedpg_br_setting_and_the_sagin_one():
     assert entry["faults"] == [[0, "sign_flip"], [1, "sign_flip"], [2, "sign_flip"]]
     assert entry["total_traces"] == 200 * 11 and entry["env_id"] == CARTPOLE
     assert "faults" not in EXPERIMENTS["training_comparison"].manifest("quick")["groups"][0]
+    entry = next(g for g in manifest["groups"] if g["group"] == "sagin-none-momentum_centered_clip")
+    assert entry["node_momentum"] == 0.9 and entry["aggregation"] == "centered_clip" and "faults" not in entry
+    assert not any("node_momentum" in g for g in manifest["groups"] if "momentum" not in g["group"])
 
 
 def test_random_action_nodes_act_at_random():
@@ -128,6 +142,15 @@ def test_random_action_nodes_act_at_random():
         rewards.append(seen.rewards)
     assert rewards[0][0] != rewards[1][0]  # node 0 acts at random
     assert rewards[0][1:] == rewards[1][1:]  # the same traces for the others in epoch 1
+
+
+def test_build_model_gives_the_nodes_momentum_only_when_set():
+    spec = RunSpec.from_budget("fedpg-ap", "test", aggregation="centered_clip", faults={0: "sign_flip"})
+    assert build_model(spec).node_momentum_strategy is None
+    model = build_model(spec.replace(node_momentum=0.9))
+    assert (
+        model.node_momentum_strategy.beta == 0.9 and model.node_momentum_strategy.n_nodes == spec.n_hotspots
+    )
 
 
 class _FirstEpoch(FedCallback):

@@ -359,3 +359,26 @@ def test_runs_outside_an_experiment_folder_are_never_reused(tmp_path, straight):
     # run_specs into a folder without experiment.json (not the runner's layout): no twin lookup
     results = run_specs([_spec()], tmp_path / "exp", progress=False)
     assert [r.status for r in results] == ["trained"]
+
+
+def test_select_groups_keeps_the_patterns_order_and_refuses_unknown_ones():
+    specs = EXPERIMENTS["byzantine"].runs("quick")
+    chosen = runner.select_groups(
+        specs, ["sagin-little_is_enough-momentum_*", "sagin-*-momentum_centered_clip"]
+    )
+    groups = list(dict.fromkeys(spec.group for spec in chosen))
+    assert groups[0] == "sagin-little_is_enough-momentum_centered_clip"
+    assert sorted(groups[1:]) == sorted(
+        f"sagin-{attack}-momentum_centered_clip"
+        for attack in ("none", "sign_flip", "random_noise", "random_action")
+    )
+    assert len(chosen) == 5 * 5 and len({s.run_id for s in chosen}) == len(chosen)  # each run once
+    assert all(s.node_momentum == 0.9 for s in chosen)
+    with pytest.raises(
+        ValueError, match="pattern 'sagin-sign-flip-\\*' matches no group; groups: cartpole-none-mean"
+    ):
+        runner.select_groups(specs, ["sagin-sign-flip-*"])
+    with pytest.raises(ValueError, match="non-empty list"):
+        runner.select_groups(specs, "sagin-*")
+    with pytest.raises(ValueError, match="'validation' is a validation experiment"):
+        runner.run_experiment("validation", "test", out="unused", groups=["x"], progress=False)

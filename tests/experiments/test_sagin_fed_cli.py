@@ -216,3 +216,18 @@ def test_env_pairs_parse_json_values():
     assert cli._env_pair("n_users=5") == ("n_users", 5)
     assert cli._env_pair("link-budget=physical") == ("link_budget", "physical")
     assert cli._env_pair("ports=[3, 3]") == ("ports", [3, 3])
+
+
+def test_run_only_the_groups_named(tmp_path, capsys):
+    out = str(tmp_path)
+    argv = ["run", "initial_partition", "--budget", "test", "--seeds", "1", "--out", out, "--no-progress"]
+    assert main([*argv, "--groups", "e0-2", "e0-0"]) == 0
+    assert "initial_partition: 2 trained ->" in capsys.readouterr().out
+    assert sorted(p.name for p in (tmp_path / "initial_partition").glob("e0-*")) == [
+        "e0-0_seed0",
+        "e0-2_seed0",
+    ]
+    assert main([*argv, "--groups", "e0-9"]) == 2
+    assert "pattern 'e0-9' matches no group; groups: e0-0, e0-1, e0-2" in capsys.readouterr().err
+    with pytest.raises(SystemExit, match="not of 'all'"):
+        main(["run", "all", "--groups", "e0-0", "--out", out])

@@ -38,6 +38,7 @@ from sb3_fed.distributed.flower.config import FlowerSettings
 from sb3_fed.distributed.flower.records import (
     optimizer_to_records,
     record_to_state_dict,
+    record_to_tensor,
     records_to_optimizer_state,
     state_dict_to_record,
     statistics_to_record,
@@ -49,6 +50,7 @@ from sb3_fed.faults import Crash, Fault, RandomActionPolicy
 from sb3_fed.fedpg.policies import FedPolicy, policy_aliases
 from sb3_fed.gpomdp import GPOMDPEstimator
 from sb3_fed.local_round import EpochPlan, NodeTask
+from sb3_fed.node_momentum import NodeMomentum
 from sb3_fed.personalization import compose_
 from sb3_fed.rollout import TraceBatch
 from sb3_fed.seeding import node_sample_seeds
@@ -61,6 +63,8 @@ STATE_POLICY, STATE_OPTIMIZER, STATE_OPTIMIZER_GROUPS = (
     "node.optimizer",
     "node.optimizer.groups",
 )
+#: ``context.state`` key of the node's momentum m_n (``node_momentum``).
+STATE_MOMENTUM = "node.momentum"
 #: Node config key that makes a SuperNode's client Byzantine (a name of ``CLIENT_FAULTS``).
 BYZANTINE = "byzantine"
 #: Stream of the clients' attack generators, apart from every sampling seed (``node_sample_seeds``).
@@ -179,6 +183,29 @@ def _save(policy: FedPolicy, context: Context) -> None:
     context.state[STATE_POLICY] = state_dict_to_record(policy.state_dict())
     context.state[STATE_OPTIMIZER] = tensors
     context.state[STATE_OPTIMIZER_GROUPS] = groups
+
+
+def node_momentum(gradient: th.Tensor, beta: float, context: Context) -> th.Tensor:
+    """
+    What the node sends with ``node_momentum``: m_n = beta m_n + (1 - beta) mu_n, its last m_n kept
+    in ``context.state`` (mu_n itself the first time), by the very code of the in-process
+    :class:`~sb3_fed.node_momentum.NodeMomentum`.
+
+    :param gradient: mu_n, shape (D,).
+    :param beta: The spec's ``node_momentum``, in (0, 1).
+    :param context: The client's context (its state keeps m_n between rounds).
+    :return: m_n, shape (D,).
+    """
+    momentum = NodeMomentum(beta)
+    momentum.setup(1)
+    if STATE_MOMENTUM in context.state.array_records:
+        momentum.buffers = record_to_tensor(context.state.array_records[STATE_MOMENTUM])[None].to(
+            gradient.dtype
+        )
+        momentum.started[0] = True
+    sent = momentum(gradient[None], [0])[0]
+    context.state[STATE_MOMENTUM] = tensor_to_record(sent)
+    return sent
 
 
 def local_round(
@@ -308,6 +335,8 @@ def make_client_app(overrides: Mapping[str, Any] | None = None) -> ClientApp:
             acts_randomly=fault is not None and fault.acts_randomly,
         )
         _save(policy, context)
+        if settings.spec.node_momentum:  # the node's momentum, before its fault acts, as in process
+            gradient = node_momentum(gradient, settings.spec.node_momentum, context)
         if fault is not None:
             gradient = corrupt_gradient(
                 fault, gradient, fault_generator(int(config["seed"]), node.partition_id, round_)
@@ -353,4 +382,5 @@ __all__ = [
     "fault_generator",
     "local_round",
     "make_client_app",
+    "node_momentum",
 ]

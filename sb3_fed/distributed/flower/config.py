@@ -23,6 +23,10 @@ and the seeds, with JSON strings for the rest:
                          :data:`CLIENT_FAULTS` (``"1:sign_flip,2:random_noise"``); "" for the spec's
 =======================  =====================================================================
 
+With the spec's ``node_momentum`` (e.g. ``overrides = '{"node_momentum": 0.9}'``) each client
+sends the momentum of its gradients, kept in its ``context.state`` between rounds, and a Byzantine
+client corrupts that momentum, as in process.
+
 A client may also be made Byzantine by its own SuperNode, ``--node-config "byzantine='sign_flip'"``
 (the server is then not told). Either way the client corrupts what it sends
 (:meth:`FlowerSettings.client_fault`); the colluding and omniscient attacks of
