@@ -16,6 +16,8 @@ name                   class                                        tolerates f 
 ``"centered_clip"``    :class:`CenteredClipping` (auto radius)      f < N / 2
 ``"bucketing"``        :class:`Bucketing` (buckets of 2, centered   what the inner rule tolerates
                        clipping inside)                             of ceil(N / 2) buckets
+``"history_krum"``     :class:`HistoryKrum` (Multi-Krum on each      N >= 2f + 3
+                       node's record of scores, beta 0.9)
 =====================  ===========================================  ==============================
 
 A name gives the rule with its default parameters; pass an instance for others
@@ -32,6 +34,7 @@ from typing import Any
 from sb3_fed.aggregation_base import AggregationStrategy, MeanAggregation
 from sb3_fed.bucketing import Bucketing
 from sb3_fed.fedpg_br_filter import FedPGBRFilter
+from sb3_fed.history_krum import HistoryKrum
 from sb3_fed.robust_aggregation import (
     CenteredClipping,
     CoordinateMedian,
@@ -49,6 +52,7 @@ __all__ = [
     "CoordinateMedian",
     "FedPGBRFilter",
     "GeometricMedian",
+    "HistoryKrum",
     "Krum",
     "MeanAggregation",
     "MultiKrum",
@@ -66,6 +70,7 @@ _REGISTRY: dict[str, type[AggregationStrategy]] = {
     "fedpg_br": FedPGBRFilter,
     "centered_clip": CenteredClipping,
     "bucketing": Bucketing,
+    "history_krum": HistoryKrum,
 }
 
 AGGREGATIONS = tuple(_REGISTRY)

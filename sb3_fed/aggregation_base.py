@@ -7,6 +7,8 @@ import cycle. Import everything from :mod:`sb3_fed.aggregation`.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 import torch as th
 
@@ -20,8 +22,9 @@ class AggregationStrategy:
 
     - :meth:`setup` once, with the number of nodes, when the model is built (a rule that cannot
       run with that many nodes, e.g. Krum with n < 2f + 3, raises there);
-    - every epoch, :meth:`update_context` with the epoch's batch size B^(c), then :meth:`__call__`
-      with the gradients of the nodes that sent one (fewer than N rows when some sent nothing).
+    - every epoch, :meth:`update_context` with the epoch's batch size B^(c), :meth:`update_senders`
+      with the nodes of the rows, then :meth:`__call__` with the gradients of the nodes that sent
+      one (fewer than N rows when some sent nothing).
 
     A rule that keeps some nodes and drops others records which in :attr:`selected`, a boolean
     array with one entry per row of the last call (None if the rule uses every row), for logging.
@@ -46,6 +49,14 @@ class AggregationStrategy:
         Per-epoch context (called by FedPG before :meth:`__call__`; default: ignored).
 
         :param n_traces: B^(c), the traces each node sampled this epoch.
+        """
+
+    def update_senders(self, nodes: Sequence[int]) -> None:
+        """
+        The node that sent each row of the next :meth:`__call__` (called by FedPG; default: ignored),
+        for rules that keep a record per node.
+
+        :param nodes: One node per row, ascending.
         """
 
     def max_faulty(self, n_nodes: int) -> int | None:

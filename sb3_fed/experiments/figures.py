@@ -427,13 +427,15 @@ def fig_byzantine_cartpole(results: str | os.PathLike, threshold_mode: str | Non
 def fig_byzantine_sagin(results: str | os.PathLike, threshold_mode: str | None = None) -> Figure:
     """The SAGIN federation with 1 of 5 nodes faulty: the honest nodes' total reward vs traces,
     mean +- std over seeds, one panel per attack, one curve per rule, the attack-free mean rule
-    on the same honest nodes dashed in every panel.
+    on the same honest nodes dashed in every panel and, where run, the mean with node 0 silent
+    (``sagin-crash-mean``, a perfect filter's reference) dotted.
 
     :param results: the results folder
     :param threshold_mode: which variant of the experiment (None: its own)
     """
     manifest, table = _byzantine_groups(results, "sagin", threshold_mode)
-    attacks = [a for a in table if a != "none"]
+    silent = table.get("crash", {}).get("mean", (None, []))[1]
+    attacks = [a for a in table if a not in ("none", "crash")]
     rules = list(dict.fromkeys(rule for rules in table.values() for rule in rules))
     colors = dict(zip(rules, _colors(len(rules))))
     reference = table.get("none", {}).get("mean", (None, []))[1]
@@ -445,6 +447,9 @@ def fig_byzantine_sagin(results: str | os.PathLike, threshold_mode: str | None =
             free = [honest_reward(r, faulty) for r in reference]
             grid, mean, _ = curve_mean_std(free, "honest_reward")
             ax.plot(grid, mean, color="black", linestyle="--", linewidth=1, label="mean, no attack")
+        if silent:
+            grid, mean, _ = curve_mean_std([honest_reward(r) for r in silent], "honest_reward")
+            ax.plot(grid, mean, color="gray", linestyle=":", linewidth=1.2, label="mean, node 0 silent")
         for rule, (group, runs) in table[attack].items():
             if not runs:
                 continue

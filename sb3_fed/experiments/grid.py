@@ -138,6 +138,7 @@ AGGREGATION_NAMES = (
     "fedpg_br",
     "centered_clip",
     "bucketing",
+    "history_krum",
 )
 #: names of :data:`sb3_fed.faults.FAULTS`
 FAULT_NAMES = ("random_noise", "random_action", "sign_flip", "fedpg_attack", "little_is_enough", "crash")
@@ -1015,13 +1016,32 @@ BYZANTINE_SAGIN_ATTACKS = ("sign_flip", "random_noise", "random_action", "little
 #: with the coordinate-wise median as the cheap baseline; centered clipping was added once the first
 #: sign-flip runs showed the selecting rules keep the attacker (its hotspots' honest gradients differ),
 #: and bucketing (over centered clipping) once no rule kept 90 % under sign flipping: it is built for
-#: nodes whose honest gradients differ
-BYZANTINE_SAGIN_RULES = ("mean", "fedpg_br", "multi_krum", "median", "centered_clip", "bucketing")
+#: nodes whose honest gradients differ; then Multi-Krum on the nodes' records of scores (history_krum),
+#: once the runs showed the flipper farthest from the median node in most epochs but not all
+BYZANTINE_SAGIN_RULES = (
+    "mean",
+    "fedpg_br",
+    "multi_krum",
+    "median",
+    "centered_clip",
+    "bucketing",
+    "history_krum",
+)
 #: the SAGIN rules run once more with node momentum (group rule ``momentum_RULE``), added once no
 #: rule kept 90 % under sign flipping or "a little is enough": centered clipping, the pairing of
 #: Karimireddy et al. (2021), at their beta (:data:`BYZANTINE_NODE_MOMENTUM`, not tuned here)
 BYZANTINE_SAGIN_MOMENTUM_RULES = ("centered_clip",)
 BYZANTINE_NODE_MOMENTUM = 0.9
+#: the SAGIN part's reference of a perfect filter: node 0 sends nothing (``crash``) and the mean
+#: aggregates the four honest nodes, so no rule that only drops or down-weights node 0 can do better
+BYZANTINE_SAGIN_SILENT = Group(
+    "sagin-crash-mean",
+    "mean, node 0 silent (a perfect filter)",
+    "fedpg-ap",
+    aggregation="mean",
+    faults=((0, "crash"),),
+    n_nodes=5,
+)
 #: the faulty nodes: 3 of FedPG-BR's 10 agents (nodes 0-2, the pilot's), 1 of the SAGIN hotspots (node 0)
 BYZANTINE_CARTPOLE_NODES = (0, 1, 2)
 BYZANTINE_SAGIN_NODES = (0,)
@@ -1033,7 +1053,7 @@ def _byzantine_groups() -> tuple[Group, ...]:
 
     Group ids are ``ENV-ATTACK-RULE`` (``ATTACK`` is ``none`` without faults, ``RULE`` is
     ``momentum_RULE`` with node momentum), e.g. ``cartpole-sign_flip-fedpg_br``, ``sagin-none-mean``
-    or ``sagin-sign_flip-momentum_centered_clip``.
+    or ``sagin-sign_flip-momentum_centered_clip``; last, :data:`BYZANTINE_SAGIN_SILENT`.
     """
     groups = []
     for env, env_id, method, rules, momentum_rules, nodes, attacks in (
@@ -1075,6 +1095,7 @@ def _byzantine_groups() -> tuple[Group, ...]:
                         n_nodes=10 if env == "cartpole" else 5,
                     )
                 )
+    groups.append(BYZANTINE_SAGIN_SILENT)
     return tuple(groups)
 
 

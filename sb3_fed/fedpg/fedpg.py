@@ -517,7 +517,7 @@ class FederatedPolicyGradient(FederatedAlgorithm):
         """
         local = self._receive(local)
         decision = self._personalize(local.gradients, local.nodes)
-        mu = self.local_estimator.to_global(self._aggregate(local.gradients))
+        mu = self.local_estimator.to_global(self._aggregate(local.gradients, local.nodes))
         selected = getattr(self.aggregation_strategy, "selected", None)
         if selected is not None:  # a robust rule that keeps some nodes: how many it kept
             self.logger.record("fed/aggregation_kept", int(np.asarray(selected).sum()))
@@ -542,9 +542,10 @@ class FederatedPolicyGradient(FederatedAlgorithm):
         decision.partition = self._partition.copy()
         return decision
 
-    def _aggregate(self, gradients: th.Tensor) -> th.Tensor:
-        """Alg. 1 line 13: mu^(c) = 1/N sum_n mu_n^(c) (or the configured aggregation strategy)."""
+    def _aggregate(self, gradients: th.Tensor, nodes: list[int]) -> th.Tensor:
+        """Alg. 1 line 13: mu^(c) = 1/N sum_n mu_n^(c) (or the configured aggregation strategy) over the rows of ``nodes``."""
         self.aggregation_strategy.update_context(self._epoch_local_batch)
+        self.aggregation_strategy.update_senders(nodes)
         data = AggregationData(
             epoch=self._n_epochs, gradients=gradients, mu=self.aggregation_strategy(gradients)
         )

@@ -42,6 +42,7 @@ SUBSET = (
     "cartpole-sign_flip-fedpg_br",
     "sagin-none-mean",
     "sagin-sign_flip-median",
+    "sagin-crash-mean",
 )
 
 
@@ -99,8 +100,10 @@ def test_bad_byzantine_settings_are_refused(changes, match):
 
 def test_the_grid_is_fedpg_br_setting_and_the_sagin_one():
     experiment = EXPERIMENTS["byzantine"]
-    assert len(experiment.groups) == 5 * 8 + 5 * (6 + 1)
+    assert len(experiment.groups) == 5 * 8 + 5 * (7 + 1) + 1
     specs = {s.run_id: s for s in experiment.runs("paper")}
+    silent = specs["sagin-crash-mean_seed3"]
+    assert silent.faults == ((0, "crash"),) and silent.aggregation == "mean" and silent.node_momentum == 0.0
     cart = specs["cartpole-sign_flip-fedpg_br_seed0"]
     assert cart.env_id == CARTPOLE and cart.n_hotspots == 10 and cart.net_arch == (16, 16)
     assert cart.local_batch == (12, 20) and cart.master_batch == 4 and cart.gamma == 0.999
@@ -236,6 +239,12 @@ def test_the_sagin_figure_and_summary(results):
     free_runs = load_runs(results, "byzantine")["sagin-none-mean"]
     _, free_mean, _ = curve_mean_std([honest_reward(r, faulty={0}) for r in free_runs], "honest_reward")
     np.testing.assert_allclose(dashed.get_ydata(), free_mean, rtol=1e-12)
+    # the silent node's run is no panel of its own but a dotted reference in each (honest nodes 1-4)
+    dotted = next(line for line in fig.axes[0].get_lines() if line.get_label() == "mean, node 0 silent")
+    silent_runs = load_runs(results, "byzantine")["sagin-crash-mean"]
+    _, silent_mean, _ = curve_mean_std([honest_reward(r) for r in silent_runs], "honest_reward")
+    np.testing.assert_allclose(dotted.get_ydata(), silent_mean, rtol=1e-12)
+    assert not np.allclose(silent_mean, free_mean[: len(silent_mean)])
     # the share compares like for like: the attack-free mean runs scored on the same honest nodes
     window = json.loads((results / "byzantine" / "experiment.json").read_text())["final_traces"]
     free = load_runs(results, "byzantine")["sagin-none-mean"][0]

@@ -230,6 +230,7 @@ def test_make_aggregation_names_and_parameters():
         "fedpg_br",
         "centered_clip",
         "bucketing",
+        "history_krum",
     )
     for name in AGGREGATIONS:
         rule = make_aggregation(name)
