@@ -18,6 +18,8 @@ name                   class                                        tolerates f 
                        clipping inside)                             of ceil(N / 2) buckets
 ``"history_krum"``     :class:`HistoryKrum` (Multi-Krum on each      N >= 2f + 3
                        node's record of scores, beta 0.9)
+``"sign_guard"``       :class:`SignGuard` (norm and sign filters,   f < N / 2
+                       then a clipped mean)
 =====================  ===========================================  ==============================
 
 A name gives the rule with its default parameters; pass an instance for others
@@ -43,6 +45,7 @@ from sb3_fed.robust_aggregation import (
     MultiKrum,
     TrimmedMean,
 )
+from sb3_fed.sign_guard import SignGuard
 
 __all__ = [
     "AGGREGATIONS",
@@ -56,6 +59,7 @@ __all__ = [
     "Krum",
     "MeanAggregation",
     "MultiKrum",
+    "SignGuard",
     "TrimmedMean",
     "make_aggregation",
 ]
@@ -71,6 +75,7 @@ _REGISTRY: dict[str, type[AggregationStrategy]] = {
     "centered_clip": CenteredClipping,
     "bucketing": Bucketing,
     "history_krum": HistoryKrum,
+    "sign_guard": SignGuard,
 }
 
 AGGREGATIONS = tuple(_REGISTRY)

@@ -139,6 +139,7 @@ AGGREGATION_NAMES = (
     "centered_clip",
     "bucketing",
     "history_krum",
+    "sign_guard",
 )
 #: names of :data:`sb3_fed.faults.FAULTS`
 FAULT_NAMES = ("random_noise", "random_action", "sign_flip", "fedpg_attack", "little_is_enough", "crash")
@@ -1017,7 +1018,9 @@ BYZANTINE_SAGIN_ATTACKS = ("sign_flip", "random_noise", "random_action", "little
 #: sign-flip runs showed the selecting rules keep the attacker (its hotspots' honest gradients differ),
 #: and bucketing (over centered clipping) once no rule kept 90 % under sign flipping: it is built for
 #: nodes whose honest gradients differ; then Multi-Krum on the nodes' records of scores (history_krum),
-#: once the runs showed the flipper farthest from the median node in most epochs but not all
+#: once the runs showed the flipper farthest from the median node in most epochs but not all; then
+#: SignGuard (sign_guard), once "a little is enough" was seen to send far fewer positive coordinates
+#: than any honest node
 BYZANTINE_SAGIN_RULES = (
     "mean",
     "fedpg_br",
@@ -1026,6 +1029,7 @@ BYZANTINE_SAGIN_RULES = (
     "centered_clip",
     "bucketing",
     "history_krum",
+    "sign_guard",
 )
 #: the SAGIN rules run once more with node momentum (group rule ``momentum_RULE``), added once no
 #: rule kept 90 % under sign flipping or "a little is enough": centered clipping, the pairing of

@@ -100,7 +100,7 @@ def test_bad_byzantine_settings_are_refused(changes, match):
 
 def test_the_grid_is_fedpg_br_setting_and_the_sagin_one():
     experiment = EXPERIMENTS["byzantine"]
-    assert len(experiment.groups) == 5 * 8 + 5 * (7 + 1) + 1
+    assert len(experiment.groups) == 5 * 8 + 5 * (8 + 1) + 1
     specs = {s.run_id: s for s in experiment.runs("paper")}
     silent = specs["sagin-crash-mean_seed3"]
     assert silent.faults == ((0, "crash"),) and silent.aggregation == "mean" and silent.node_momentum == 0.0
@@ -112,6 +112,7 @@ def test_the_grid_is_fedpg_br_setting_and_the_sagin_one():
     assert sum(s.env_id == CARTPOLE for s in specs.values()) == 40 * BUDGETS["paper"].cartpole_seeds
     assert specs["sagin-sign_flip-centered_clip_seed4"].aggregation == "centered_clip"
     assert specs["sagin-little_is_enough-bucketing_seed4"].aggregation == "bucketing"
+    assert specs["sagin-little_is_enough-sign_guard_seed0"].aggregation == "sign_guard"
     momentum = specs["sagin-sign_flip-momentum_centered_clip_seed2"]
     assert momentum.aggregation == "centered_clip" and momentum.node_momentum == 0.9
     assert momentum.label == "centered_clip, node momentum 0.9 (sign_flip)"

@@ -102,8 +102,8 @@ def test_runs_are_groups_times_seeds_with_unique_ids():
         specs = experiment.runs("quick")
         quick = BUDGETS["quick"]
         expected = sum(g.n_seeds(quick, experiment.name == "byzantine") for g in experiment.groups)
-        # byzantine: 40 CartPole groups x 2 seeds (its quick seeds) + 41 SAGIN groups x 5
-        assert expected == (len(experiment.groups) * quick.n_seeds if experiment.name != "byzantine" else 285)
+        # byzantine: 40 CartPole groups x 2 seeds (its quick seeds) + 46 SAGIN groups x 5
+        assert expected == (len(experiment.groups) * quick.n_seeds if experiment.name != "byzantine" else 310)
         assert len(specs) == expected
         assert len({s.run_id for s in specs}) == len(specs)
     specs = EXPERIMENTS["initial_partition"].runs("test", [3, 7])

@@ -231,6 +231,7 @@ def test_make_aggregation_names_and_parameters():
         "centered_clip",
         "bucketing",
         "history_krum",
+        "sign_guard",
     )
     for name in AGGREGATIONS:
         rule = make_aggregation(name)
