@@ -8,12 +8,13 @@ the mean over 10 fresh seeded episodes of the global policy acting deterministic
 Measured with these very functions (seed 0, ``OMP_NUM_THREADS=1``, the project's 2-core machine
 shared with other jobs; greedy return after the budget, evaluation seed 12345):
 
-- no faults, 300 traces per node (``NO_FAULT_MEASURED``): 200.5 (median) to 288.9 (krum); the
+- no faults, 300 traces per node (``NO_FAULT_MEASURED``): 157.7 (sign_guard) to 288.9 (krum); the
   untrained policy scores 9-30 (random pushes end an episode in about 9-25 steps);
 - 3 of 10 sign flipping (-2.5 mu_n), 500 traces per node: the mean 9.5 (the policy that always
   pushes one way), ``fedpg_br`` 343.5, ``centered_clip`` 452.6. 40-85 s per run.
 
-Tolerances: the thresholds sit at half the lowest measured value (100 of 200.5, 200 of 343.5) and
+Tolerances: the thresholds sit near half the lowest measured value (100 of 200.5 for the rules of
+the CartPole grid, 157.7 for SignGuard, added later; 200 of 343.5) and
 at 3 times a collapsed policy's return (30), so a rule that stops learning fails, while float
 differences across machines (runs drift once their float32 sums differ) have room.
 """
@@ -25,14 +26,14 @@ import torch as th
 from torch import nn
 
 from sb3_fed import FedPG
-from sb3_fed.experiments.grid import BYZANTINE_CARTPOLE_RULES
+from sb3_fed.aggregation import AGGREGATIONS
 from sb3_fed.experiments.training import greedy_return
 
 pytestmark = pytest.mark.slow
 
 N_NODES = 10
-#: every rule of the byzantine experiment's CartPole part but the mean
-ROBUST_RULES = tuple(rule for rule in BYZANTINE_CARTPOLE_RULES if rule != "mean")
+#: every rule of the package but the mean
+ROBUST_RULES = tuple(rule for rule in AGGREGATIONS if rule != "mean")
 #: greedy return after 300 traces per node, no faults, seed 0 (measured, see the module docstring)
 NO_FAULT_MEASURED = {
     "fedpg_br": 217.6,
@@ -42,6 +43,9 @@ NO_FAULT_MEASURED = {
     "trimmed_mean": 222.0,
     "geometric_median": 221.8,
     "centered_clip": 221.8,
+    "bucketing": 206.2,
+    "history_krum": 224.3,
+    "sign_guard": 157.7,
 }
 #: what "learns" means at 300 traces per node: the untrained policy scores 9-30
 NO_FAULT_THRESHOLD = 100.0
@@ -95,3 +99,7 @@ def test_centered_clipping_learns_under_sign_flipping():
     flips = {node: "sign_flip" for node in (0, 1, 2)}
     clipped = _train(_cartpole("centered_clip", flips), 500)
     assert clipped >= SIGN_FLIP_PASS, f"centered_clip: greedy return {clipped:.1f} with 3 of 10 sign flipping"
+
+
+def test_every_robust_rule_has_a_measured_no_fault_return():
+    assert set(NO_FAULT_MEASURED) == set(ROBUST_RULES)
