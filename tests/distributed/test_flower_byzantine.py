@@ -105,6 +105,10 @@ def test_settings_parse_faults_and_aggregation():
         {"aggregation": "trimmed_mean", "aggregation-kwargs": '{"trim": 1}'}
     )
     assert trimmed.aggregation == "trimmed_mean" and trimmed.make_aggregation().trim == 1
+    guard = FlowerSettings.from_run_config(
+        {"aggregation": "sign_guard", "aggregation-kwargs": '{"radius": 0.1}'}
+    )
+    assert type(guard.make_aggregation()).__name__ == "SignGuard" and guard.make_aggregation().radius == 0.1
     assert faults_to_run_config(settings.faults) == "0:sign_flip,2:random_noise"
     # the default: the paper's mean, no faults; run_config_for passes both keys
     plain = FlowerSettings.from_run_config(run_config_for(SPEC))
