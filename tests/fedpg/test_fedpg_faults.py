@@ -2,28 +2,13 @@
 
 from __future__ import annotations
 
-import io
-
 import numpy as np
 import pytest
 import torch as th
+from small_federation import reload_and_continue, small_model
 
-import sagin_envs
-from sb3_fed import FedCallback, FedPG
+from sb3_fed import FedCallback
 from sb3_fed.aggregation import AGGREGATIONS
-
-SMALL = dict(n_users=2, n_elements=4, phase_levels=3, horizon=3)
-TINY = dict(net_arch=[16, 8])
-
-
-def _federation(n: int = 5):
-    return sagin_envs.make_federation(n, seed=0, **SMALL)
-
-
-def _model(**kwargs):
-    defaults = dict(local_batch=4, master_batch=3, policy_kwargs=TINY, seed=0, thresholds=(0.5, 1.0))
-    defaults.update(kwargs)
-    return FedPG("HybridMlpPolicy", _federation(), **defaults)
 
 
 class _Seen(FedCallback):
@@ -45,8 +30,8 @@ class _Seen(FedCallback):
 
 def test_sign_flip_sends_minus_2_5_times_the_gradient():
     honest, faulty = _Seen(), _Seen()
-    _model().learn(total_traces=20, callback=honest)
-    _model(faults={2: "sign_flip"}, aggregation="median").learn(total_traces=20, callback=faulty)
+    small_model().learn(total_traces=20, callback=honest)
+    small_model(faults={2: "sign_flip"}, aggregation="median").learn(total_traces=20, callback=faulty)
     # same traces in epoch 1 (faults draw nothing from the model's generator before it)
     th.testing.assert_close(faulty.gradients[0][2], -2.5 * honest.gradients[0][2])
     th.testing.assert_close(faulty.gradients[0][[0, 1, 3, 4]], honest.gradients[0][[0, 1, 3, 4]])
@@ -54,7 +39,7 @@ def test_sign_flip_sends_minus_2_5_times_the_gradient():
 
 def test_a_crashed_node_sends_nothing_and_keeps_its_partition():
     seen = _Seen()
-    model = _model(faults={4: "crash"})
+    model = small_model(faults={4: "crash"})
     model.learn(total_traces=40, callback=seen)
     assert all(nodes == [0, 1, 2, 3] for nodes in seen.nodes)
     assert all(g.shape[0] == 4 for g in seen.gradients)
@@ -63,36 +48,29 @@ def test_a_crashed_node_sends_nothing_and_keeps_its_partition():
 
 def test_random_action_nodes_act_at_random_and_robust_rules_run():
     for rule in (name for name in AGGREGATIONS if name != "mean"):
-        model = _model(faults={0: "random_action"}, aggregation=rule)
+        model = small_model(faults={0: "random_action"}, aggregation=rule)
         model.learn(total_traces=20)
         assert all(th.isfinite(p).all() for p in model.policy.parameters()), rule
-    noisy = _model(faults={3: "random_noise"}, aggregation="median")
+    noisy = small_model(faults={3: "random_noise"}, aggregation="median")
     noisy.learn(total_traces=20)
     assert all(th.isfinite(p).all() for p in noisy.policy.parameters())
 
 
 def test_bad_faults_raise_clear_errors():
     with pytest.raises(ValueError, match="unknown fault 'flip'"):
-        _model(faults={1: "flip"})
+        small_model(faults={1: "flip"})
     with pytest.raises(ValueError, match=r"fault node must be an integer in \[0, 4\], got 7"):
-        _model(faults={7: "sign_flip"})
+        small_model(faults={7: "sign_flip"})
     with pytest.raises(ValueError, match="tolerates at most"):
-        _model(faults={0: "sign_flip", 1: "sign_flip", 2: "sign_flip"}, aggregation="median")
+        small_model(faults={0: "sign_flip", 1: "sign_flip", 2: "sign_flip"}, aggregation="median")
     with pytest.raises(ValueError, match="faults must be a dict"):
-        _model(faults=[1])
+        small_model(faults=[1])
 
 
 def test_save_load_with_faults_continues_exactly():
-    model = _model(faults={1: "random_noise"}, aggregation="median")
+    model = small_model(faults={1: "random_noise"}, aggregation="median")
     model.learn(total_traces=20)
-    buffer = io.BytesIO()
-    model.save(buffer)
-    buffer.seek(0)
-    model.learn(total_traces=20, reset_num_timesteps=False)
-    loaded = FedPG.load(buffer, env=_federation())
-    loaded.learn(total_traces=20, reset_num_timesteps=False)
-    for x, y in zip(model.policy.parameters(), loaded.policy.parameters()):
-        np.testing.assert_array_equal(x.detach().numpy(), y.detach().numpy())
+    reload_and_continue(model, 20)
 
 
 def test_a_random_action_node_really_acts_at_random_on_the_batched_path():
@@ -105,8 +83,8 @@ def test_a_random_action_node_really_acts_at_random_on_the_batched_path():
             self.rewards.append(np.asarray(data.total_rewards).copy())
 
     a, b = Rewards(), Rewards()
-    _model().learn(total_traces=20, callback=a)
-    _model(faults={2: "random_action"}, aggregation="median").learn(total_traces=20, callback=b)
+    small_model().learn(total_traces=20, callback=a)
+    small_model(faults={2: "random_action"}, aggregation="median").learn(total_traces=20, callback=b)
     assert a.rewards[0][2] != b.rewards[0][2]  # its traces came from uniform actions
     np.testing.assert_array_equal(a.rewards[0][[0, 1, 3, 4]], b.rewards[0][[0, 1, 3, 4]])
 
@@ -123,9 +101,9 @@ def test_only_the_random_action_node_leaves_the_batched_pass(monkeypatch):
         return gradient(self, policy, batch, where, epoch)
 
     clean, faulty = _Seen(), _Seen()
-    _model().learn(total_traces=1, callback=clean)
+    small_model().learn(total_traces=1, callback=clean)
     monkeypatch.setattr(GPOMDPEstimator, "gradient", spy)
-    _model(faults={2: "random_action"}, aggregation="median").learn(total_traces=1, callback=faulty)
+    small_model(faults={2: "random_action"}, aggregation="median").learn(total_traces=1, callback=faulty)
     assert autograd_nodes == ["node 2"]  # the master's steps take their own path
     honest = [0, 1, 3, 4]
     assert th.equal(clean.gradients[0][honest], faulty.gradients[0][honest])

@@ -2,18 +2,12 @@
 
 from __future__ import annotations
 
-import io
-
 import numpy as np
 import pytest
 import torch as th
+from small_federation import reload_and_continue, small_model
 
-import sagin_envs
-from sb3_fed import FedPG
 from sb3_fed.aggregation import HistoryKrum, MultiKrum, make_aggregation
-
-SMALL = dict(n_users=2, n_elements=4, phase_levels=3, horizon=3)
-TINY = dict(net_arch=[16, 8])
 
 
 def _column(values):
@@ -109,26 +103,13 @@ def test_identical_gradients_keep_records_finite():
     assert np.isfinite(rule.suspicion).all() and rule.suspicion.argmax() == 4
 
 
-def _model(**kwargs):
-    defaults = dict(local_batch=4, master_batch=3, policy_kwargs=TINY, seed=0, thresholds=(0.5, 1.0))
-    defaults.update(kwargs)
-    return FedPG("HybridMlpPolicy", sagin_envs.make_federation(5, seed=0, **SMALL), **defaults)
-
-
 def test_fedpg_finds_the_sign_flipper_and_save_load_continues_exactly():
-    model = _model(aggregation="history_krum", faults={2: "sign_flip"})
+    model = small_model(aggregation="history_krum", faults={2: "sign_flip"})
     model.learn(total_traces=200)
     rule = model.aggregation_strategy
     assert isinstance(rule, HistoryKrum) and rule.suspicion.argmax() == 2
     assert not rule.selected[2]
-    buffer = io.BytesIO()
-    model.save(buffer)
-    buffer.seek(0)
-    model.learn(total_traces=40, reset_num_timesteps=False)
-    loaded = FedPG.load(buffer, env=sagin_envs.make_federation(5, seed=0, **SMALL))
-    loaded.learn(total_traces=40, reset_num_timesteps=False)
-    for x, y in zip(model.policy.parameters(), loaded.policy.parameters()):
-        np.testing.assert_array_equal(x.detach().numpy(), y.detach().numpy())
+    loaded = reload_and_continue(model, 40)
     np.testing.assert_array_equal(loaded.aggregation_strategy.suspicion, model.aggregation_strategy.suspicion)
 
 

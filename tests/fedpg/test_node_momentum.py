@@ -2,28 +2,12 @@
 
 from __future__ import annotations
 
-import io
-
-import numpy as np
 import pytest
 import torch as th
+from small_federation import reload_and_continue, small_model
 
-import sagin_envs
-from sb3_fed import FedCallback, FedPG
+from sb3_fed import FedCallback
 from sb3_fed.node_momentum import NodeMomentum, make_node_momentum
-
-SMALL = dict(n_users=2, n_elements=4, phase_levels=3, horizon=3)
-TINY = dict(net_arch=[16, 8])
-
-
-def _federation(n: int = 5):
-    return sagin_envs.make_federation(n, seed=0, **SMALL)
-
-
-def _model(**kwargs):
-    defaults = dict(local_batch=4, master_batch=3, policy_kwargs=TINY, seed=0, thresholds=(0.5, 1.0))
-    defaults.update(kwargs)
-    return FedPG("HybridMlpPolicy", _federation(), **defaults)
 
 
 class _Recording(NodeMomentum):
@@ -78,7 +62,7 @@ def test_bad_beta_raises_a_clear_error(beta):
     with pytest.raises(ValueError, match=r"node_momentum must be a number in \[0, 1\)"):
         make_node_momentum(beta)
     with pytest.raises(ValueError, match=r"node_momentum must be a number in \[0, 1\)"):
-        _model(node_momentum=beta)
+        small_model(node_momentum=beta)
 
 
 def test_bad_calls_raise_clear_errors():
@@ -99,7 +83,7 @@ def test_bad_calls_raise_clear_errors():
 
 def test_fedpg_sends_momenta_and_the_rule_sees_them():
     momentum, received = _Recording(0.5), _Received()
-    model = _model(node_momentum=momentum, aggregation="median")
+    model = small_model(node_momentum=momentum, aggregation="median")
     model.learn(total_traces=60, callback=received)
     assert len(momentum.inputs) >= 3
     th.testing.assert_close(momentum.outputs[0], momentum.inputs[0])
@@ -115,7 +99,7 @@ def test_fedpg_sends_momenta_and_the_rule_sees_them():
 
 def test_faults_act_on_the_momenta():
     momentum, received = _Recording(0.9), _Received()
-    _model(node_momentum=momentum, faults={2: "sign_flip"}, aggregation="median").learn(
+    small_model(node_momentum=momentum, faults={2: "sign_flip"}, aggregation="median").learn(
         total_traces=60, callback=received
     )
     for sent, computed in zip(received.gradients, momentum.outputs):
@@ -123,7 +107,7 @@ def test_faults_act_on_the_momenta():
         th.testing.assert_close(sent[[0, 1, 3, 4]], computed[[0, 1, 3, 4]])
     # "a little is enough" is computed from the honest nodes' momenta
     momentum, received = _Recording(0.9), _Received()
-    _model(node_momentum=momentum, faults={0: "little_is_enough"}, aggregation="centered_clip").learn(
+    small_model(node_momentum=momentum, faults={0: "little_is_enough"}, aggregation="centered_clip").learn(
         total_traces=60, callback=received
     )
     for sent, computed in zip(received.gradients[1:], momentum.outputs[1:]):
@@ -132,7 +116,7 @@ def test_faults_act_on_the_momenta():
 
 
 def test_momentum_changes_the_run_and_beta_zero_does_not():
-    plain, zero, heavy = _model(), _model(node_momentum=0.0), _model(node_momentum=0.9)
+    plain, zero, heavy = small_model(), small_model(node_momentum=0.0), small_model(node_momentum=0.9)
     for model in (plain, zero, heavy):
         model.learn(total_traces=60)
     assert zero.node_momentum_strategy is None
@@ -142,16 +126,9 @@ def test_momentum_changes_the_run_and_beta_zero_does_not():
 
 
 def test_save_load_keeps_the_buffers_and_continues_exactly():
-    model = _model(node_momentum=0.9, faults={1: "sign_flip"}, aggregation="centered_clip")
+    model = small_model(node_momentum=0.9, faults={1: "sign_flip"}, aggregation="centered_clip")
     model.learn(total_traces=40)
-    buffer = io.BytesIO()
-    model.save(buffer)
-    buffer.seek(0)
-    model.learn(total_traces=40, reset_num_timesteps=False)
-    loaded = FedPG.load(buffer, env=_federation())
+    loaded = reload_and_continue(model, 40)
     assert loaded.node_momentum_strategy.beta == 0.9
     assert loaded.node_momentum_strategy.started.all()
-    loaded.learn(total_traces=40, reset_num_timesteps=False)
-    for x, y in zip(model.policy.parameters(), loaded.policy.parameters()):
-        np.testing.assert_array_equal(x.detach().numpy(), y.detach().numpy())
     th.testing.assert_close(loaded.node_momentum_strategy.buffers, model.node_momentum_strategy.buffers)

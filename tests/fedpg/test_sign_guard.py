@@ -2,18 +2,13 @@
 
 from __future__ import annotations
 
-import io
-
 import numpy as np
 import pytest
 import torch as th
+from small_federation import reload_and_continue, small_model
 
-import sagin_envs
-from sb3_fed import FedCallback, FedPG
+from sb3_fed import FedCallback
 from sb3_fed.aggregation import SignGuard, make_aggregation
-
-SMALL = dict(n_users=2, n_elements=4, phase_levels=3, horizon=3)
-TINY = dict(net_arch=[16, 8])
 
 
 def test_sign_statistics_hand_computed():
@@ -81,13 +76,7 @@ def test_bad_parameters_raise(kwargs, match):
 def test_tolerates_a_minority_and_refuses_more():
     assert SignGuard().max_faulty(5) == 2 and SignGuard().max_faulty(4) == 1
     with pytest.raises(ValueError, match="tolerates at most 2"):
-        _model(aggregation="sign_guard", faults={0: "sign_flip", 1: "sign_flip", 2: "sign_flip"})
-
-
-def _model(**kwargs):
-    defaults = dict(local_batch=4, master_batch=3, policy_kwargs=TINY, seed=0, thresholds=(0.5, 1.0))
-    defaults.update(kwargs)
-    return FedPG("HybridMlpPolicy", sagin_envs.make_federation(5, seed=0, **SMALL), **defaults)
+        small_model(aggregation="sign_guard", faults={0: "sign_flip", 1: "sign_flip", 2: "sign_flip"})
 
 
 class _Kept(FedCallback):
@@ -101,21 +90,14 @@ class _Kept(FedCallback):
 
 
 def test_fedpg_drops_a_little_is_enough_every_epoch_and_save_load_continues_exactly():
-    model = _model(aggregation="sign_guard", faults={2: "little_is_enough"})
+    model = small_model(aggregation="sign_guard", faults={2: "little_is_enough"})
     recorder = _Kept(model.aggregation_strategy)
     model.learn(total_traces=120, callback=recorder)
     kept = np.array(recorder.kept)
     assert kept.shape[0] >= 3 and not kept[:, 2].any()  # every epoch
     assert kept[:, [0, 1, 3, 4]].mean() >= 0.75  # the honest nodes mostly kept
-    buffer = io.BytesIO()
-    model.save(buffer)
-    buffer.seek(0)
-    model.learn(total_traces=40, reset_num_timesteps=False)
-    loaded = FedPG.load(buffer, env=sagin_envs.make_federation(5, seed=0, **SMALL))
+    loaded = reload_and_continue(model, 40)
     assert repr(loaded.aggregation_strategy) == "SignGuard(radius=0.05, lower=0.1, upper=3.0)"
-    loaded.learn(total_traces=40, reset_num_timesteps=False)
-    for x, y in zip(model.policy.parameters(), loaded.policy.parameters()):
-        np.testing.assert_array_equal(x.detach().numpy(), y.detach().numpy())
 
 
 def test_the_name_gives_the_defaults():
