@@ -32,7 +32,7 @@ def main() -> None:
     )
     for group, group_runs in runs.items():
         finished = [r for r in group_runs if r.done and group.startswith("sagin-")]
-        if not finished:
+        if not finished or "-crash-" in group:  # a silent node 0 has no distance to compare
             continue
         shares, ratios, last = [], [], []
         for run in finished:
