@@ -461,7 +461,20 @@ def fig_byzantine_sagin(results: str | os.PathLike, threshold_mode: str | None =
         ax.set_xlabel(_TRACES)
         ax.grid(alpha=0.3)
     axes[0].set_ylabel("honest nodes' total reward")
-    axes[0].legend(fontsize=7, loc="lower right")
+    # one legend beside the last panel, over every panel's curves (not every rule ran under every
+    # attack): with a dozen rules a legend inside a panel hides its curves
+    labelled = {}
+    for ax in axes:
+        for handle, label in zip(*ax.get_legend_handles_labels()):
+            labelled.setdefault(label, handle)
+    axes[-1].legend(
+        list(labelled.values()),
+        list(labelled),
+        fontsize=7,
+        loc="upper left",
+        bbox_to_anchor=(1.02, 1.0),
+        borderaxespad=0.0,
+    )
     fig.suptitle(
         f"SAGIN federation, FedPG-AP, 1 faulty node: mean +- std over seeds; budget {manifest['budget']}",
         fontsize=10,
