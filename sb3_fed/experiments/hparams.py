@@ -22,8 +22,8 @@ Shipped files (``sb3_fed/hparams/``, named without ``.yml`` by ``--hparams NAME`
 - ``tuned-beyond-paper``: FedPG-AP with the options beyond the paper (the Cartesian flight, the
   relative observation with the offsets read on 100 m, ``credit: factored-slot``, the phase
   vector tied across the elements, a step size decaying to 0.1 x) and the linear head, from their study and pilots on the tuning
-  seeds (``--credit factored-slot`` picks it); FedPG-NP, -FP and SVRPG take FedPG-AP's values
-  until their own studies end;
+  seeds (``--credit factored-slot`` picks it); FedPG-NP has its own study's values with the same
+  options, FedPG-FP and SVRPG take FedPG-AP's until their own studies end;
 - ``untuned``: the settings the stored grid ran with (linear head, the budget's learning rate).
 
 Keys of the native methods (``fedpg-ap``, ``fedpg-np``, ``fedpg-fp``, ``svrpg``) and of the

@@ -213,10 +213,14 @@ def test_the_offset_scale_reaches_the_env():
 def test_tuned_beyond_paper_carries_the_options():
     assert hp.default_name("factored-slot") == "tuned-beyond-paper"
     settings = hp.settings_for(hp.load("tuned-beyond-paper"), "paper")
-    # only FedPG-AP was tuned with the options; the other native methods take its values until theirs end
+    # FedPG-AP and FedPG-NP were tuned with the options; FedPG-FP and SVRPG take FedPG-AP's values
     assert set(settings) == {"fedpg-ap", "fedpg-np", "fedpg-fp", "svrpg"}
-    for method in ("fedpg-np", "fedpg-fp"):
-        assert settings[method] == settings["fedpg-ap"]
+    assert settings["fedpg-fp"] == settings["fedpg-ap"]
+    np_spec = RunSpec.from_budget("fedpg-np", "paper", **settings["fedpg-np"])
+    # the study's options are FedPG-AP's; its own values (trial 19) differ, separate nodes' step
+    options = ("env_kwargs", "credit", "phase_logits", "lr_floor", "output_activation")
+    assert all(settings["fedpg-np"].get(k) == settings["fedpg-ap"].get(k) for k in options)
+    assert np_spec.local_learning_rate == 0.033613849508107946 and np_spec.gamma == 0.9
     ap_but_nodes = {k: v for k, v in settings["fedpg-ap"].items() if k != "local_learning_rate"}
     assert settings["svrpg"] == ap_but_nodes  # SVRPG has no nodes' step
     spec = RunSpec.from_budget("fedpg-ap", "paper", **settings["fedpg-ap"])
@@ -239,15 +243,15 @@ def test_tuned_beyond_paper_carries_the_options():
     # the current file is that one with the offsets on 100 m, nothing else
     env = {**tied["fedpg-ap"]["env_kwargs"], "offset_scale": 100.0}
     assert settings["fedpg-ap"] == {**tied["fedpg-ap"], "env_kwargs": env}
-    # pinned for the grid made on it, as each earlier version is
-    assert (
-        hp.settings_for(hp.load(ROOT / "results" / "paper-beyond-offset" / "hparams.yml"), "paper")
-        == settings
-    )
-    # the grid on FedPG-AP's study's best (not shipped): its element offsets on 0.1, the others as here
+    # pinned for the grid made on it, as each earlier version is; the version before FedPG-NP's
+    # study is paper-beyond-offset's, the same but FedPG-NP on FedPG-AP's values
+    assert hp.settings_for(hp.load(ROOT / "results" / "paper-beyond-np" / "hparams.yml"), "paper") == settings
+    offset = hp.settings_for(hp.load(ROOT / "results" / "paper-beyond-offset" / "hparams.yml"), "paper")
+    assert offset == {**settings, "fedpg-np": settings["fedpg-ap"]}
+    # the grid on FedPG-AP's study's best (not shipped): its element offsets on 0.1, the others as there
     element = hp.settings_for(hp.load(ROOT / "results" / "paper-beyond-element" / "hparams.yml"), "paper")
     assert element["fedpg-ap"]["element_lr_scale"] == 0.1
-    assert all(element[m] == settings[m] for m in ("fedpg-np", "fedpg-fp", "svrpg"))
+    assert all(element[m] == offset[m] for m in ("fedpg-np", "fedpg-fp", "svrpg"))
 
 
 def test_the_light_copies_of_the_choices_match_the_package():
