@@ -43,6 +43,7 @@ import math
 import multiprocessing
 import os
 import time
+import zlib
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -614,13 +615,23 @@ def storage_url(study_dir: Path, storage: str | None = None) -> str:
     return storage or f"sqlite:///{(study_dir / 'study.db').resolve()}"
 
 
+def _sampler_seed(config: StudyConfig, *streams: int) -> int:
+    """A TPE seed of its own for the study (its name hashed with CRC-32, stable across
+    processes, unlike ``hash``) and for each of ``streams`` (worker, trials held)."""
+    entropy = [config.sampler_seed, zlib.crc32(config.name.encode()), *streams]
+    return int(np.random.SeedSequence(entropy).generate_state(1)[0])
+
+
 def load_study(config: StudyConfig, study_dir: Path, storage: str | None = None, worker: int = 0) -> Any:
     """Create the study, or load it with the same name (resuming).
 
-    The TPE sampler's seed is drawn from ``config.sampler_seed``, ``worker`` and the number of
-    trials the study already holds: a fixed seed alone would give every worker, and every
-    resumed process, the same random start-up draws, so they would train the same settings
-    again. ``constant_liar`` keeps parallel workers away from the settings still running.
+    The TPE sampler's seed is drawn from ``config.sampler_seed``, the study's name, ``worker``
+    and the number of trials the study already holds: a fixed seed alone would give every
+    worker, and every resumed process, the same random start-up draws, so they would train the
+    same settings again; without the name, two studies of the same search space draw the same
+    start-up settings at the same point, so a study whose ``--baseline`` came from another
+    study's draw trains that baseline twice. ``constant_liar`` keeps parallel workers away from
+    the settings still running.
 
     :param config: the study
     :param study_dir: the study's folder (its SQLite database by default)
@@ -643,7 +654,7 @@ def load_study(config: StudyConfig, study_dir: Path, storage: str | None = None,
         load_if_exists=True,
     )
     held = len(study.get_trials(deepcopy=False))
-    seed = int(np.random.SeedSequence([config.sampler_seed, worker, held]).generate_state(1)[0])
+    seed = _sampler_seed(config, worker, held)
     study.sampler = optuna.samplers.TPESampler(
         seed=seed, n_startup_trials=config.n_startup_trials, constant_liar=True
     )
@@ -981,7 +992,7 @@ def run_study_ray(
                 space=functools.partial(_ray_space, config=config),  # Tune pickles its searcher
                 metric="rate_kbps",
                 mode="max",
-                sampler=optuna.samplers.TPESampler(seed=config.sampler_seed),
+                sampler=optuna.samplers.TPESampler(seed=_sampler_seed(config)),
             )
             scheduler = ASHAScheduler(
                 time_attr="seeds", max_t=len(config.seeds), grace_period=1, reduction_factor=2

@@ -93,6 +93,19 @@ def test_workers_and_resumed_processes_draw_different_settings(tmp_path):
     assert draw_params(load_study(config, other).ask(), config) == drawn[0]
 
 
+def test_studies_of_the_same_space_draw_apart(tmp_path):
+    """Two studies that differ only in a fixed option (so in their names) draw other start-up
+    settings at the same point: else one whose baseline came from the other's draw repeats it."""
+    first, second = _config(), _config(lr_floor=0.1)
+    assert first.name != second.name
+    draws = []
+    for config in (first, second):
+        folder = tmp_path / config.name
+        folder.mkdir()
+        draws.append(draw_params(load_study(config, folder).ask(), config))
+    assert draws[0]["learning_rate"] != draws[1]["learning_rate"]
+
+
 def test_baseline_is_the_shipped_entry():
     """A new study tries first what a user gets today: the shipped file's entry as params."""
     name, params = baseline_params(StudyConfig(method="fedpg-ap", credit="factored"))
