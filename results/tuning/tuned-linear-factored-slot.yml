@@ -33,3 +33,19 @@ SAGIN-Hotspot-v0:
     flight: cartesian
     observation: relative
     offset_scale: 100.0
+  fedpg-fp:  # sagin-fed tune study fedpg-fp-linear-factored-slot-cartesian-relative-offset100-tied-floor0.1-paper: best of 17 complete and 0 pruned trials (trial 14), mean validated rate 1084 kbps on tuning seeds 100, 101, 102
+    head: linear
+    credit: factored-slot
+    learning_rate: 0.0005395802317448633
+    gamma: 0.9
+    adam_beta1: 0.5
+    adam_beta2: 0.9999
+    adam_eps: 4.483044703494145e-08
+    head_gain: 0.4384083542872334
+    phase_lr_scale: 483.16786727165555
+    iw_clip: null
+    phase_logits: tied
+    lr_floor: 0.1
+    flight: cartesian
+    observation: relative
+    offset_scale: 100.0

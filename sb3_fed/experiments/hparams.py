@@ -23,7 +23,8 @@ Shipped files (``sb3_fed/hparams/``, named without ``.yml`` by ``--hparams NAME`
   relative observation with the offsets read on 100 m, ``credit: factored-slot``, the phase
   vector tied across the elements, a step size decaying to 0.1 x) and the linear head, from their study and pilots on the tuning
   seeds (``--credit factored-slot`` picks it); FedPG-NP has its own study's values with the same
-  options, FedPG-FP and SVRPG take FedPG-AP's until their own studies end;
+  options, FedPG-FP keeps FedPG-AP's (its study found nothing better beyond the repeat spread) and
+  SVRPG takes them until its study ends;
 - ``untuned``: the settings the stored grid ran with (linear head, the budget's learning rate).
 
 Keys of the native methods (``fedpg-ap``, ``fedpg-np``, ``fedpg-fp``, ``svrpg``) and of the

@@ -15,7 +15,9 @@
 # 1115/949/1178, mean 1081; results/tuning/pilots/offset_scale.py and offset100.yml).
 # `--hparams tuned-beyond-paper` or `--credit factored-slot` picks it. FedPG-AP and FedPG-NP have been
 # tuned with these options (FedPG-NP's study, 16 trials on the same tuning seeds, started from
-# FedPG-AP's values); FedPG-FP and SVRPG take FedPG-AP's values (SVRPG has no nodes' step).
+# FedPG-AP's values). FedPG-FP keeps FedPG-AP's values: its own study (16 settings) found none better
+# by more than repeated runs differ. SVRPG takes FedPG-AP's values (it has no nodes' step) until its
+# study ends.
 # The local learners have no entry: they keep the budget's settings. The file's previous versions
 # are results/paper-beyond-offset/hparams.yml (FedPG-NP on FedPG-AP's values),
 # results/paper-beyond-tied/hparams.yml (the offsets on the half-widths),
@@ -55,7 +57,7 @@ SAGIN-Hotspot-v0:
     flight: cartesian  # beyond the paper: the env's Cartesian flight step; the study's
     observation: relative  # beyond the paper: the users' offsets from the UAV appended to the state; the study's
     offset_scale: 100.0  # beyond the paper: the users' offsets read on 100 m; the study's
-  fedpg-fp:  # FedPG-AP's trial 6, unchanged and not measured for FedPG-FP (tuning seeds 100/101/102 are FedPG-AP's)
+  fedpg-fp:  # FedPG-AP's trial 6, unchanged: trial 0 of study fedpg-fp-linear-factored-slot-cartesian-relative-offset100-tied-floor0.1-paper, 1073.2 kbps (1104/940/1175 on tuning seeds 100/101/102); the study's best (trial 14, 1084.3) is within the repeat spread
     head: linear  # the study's head: linear, which beat the paper's sigmoid with these options in pilots (docs/tuning.md)
     credit: factored-slot  # beyond the paper: factored credit, the flight's reward-to-go baselined per slot; the study's
     learning_rate: 0.0007338528297475621  # FedPG-AP's: study fedpg-ap-linear-factored-slot-cartesian-relative-constant-paper, trial 6 (tied: the nodes take the same step)
