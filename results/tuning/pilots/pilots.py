@@ -221,6 +221,20 @@ _FIELDS = {
 }
 
 
+def beta_mode_concentration(self, beta_params: torch.Tensor):
+    """``BetaDistribution.proba_distribution`` by mode and concentration: alpha = 1 + mu s,
+    beta = 1 + (1 - mu) s, with the mode mu = sigmoid(x_1) and one excess s = softplus(x_2)."""
+    from torch.distributions import Beta
+
+    # the mode is sigmoid(x_mu) exactly and the excess is shared, so neither output alone can
+    # pin a concentration at 1 (an edge) while the other grows
+    x_mu, x_s = torch.split(beta_params, self.action_dim, dim=-1)
+    mu, excess = torch.sigmoid(x_mu), nn.functional.softplus(x_s)
+    self._excess_alpha, self._excess_beta = mu * excess, (1.0 - mu) * excess
+    self.distribution = Beta(1.0 + self._excess_alpha, 1.0 + self._excess_beta)
+    return self
+
+
 def patch(variant: str, value: float) -> None:
     """Apply one pilot's change to the package (this process only)."""
     if variant in _FIELDS:
@@ -294,21 +308,9 @@ def patch(variant: str, value: float) -> None:
 
             simulator.fly = fly_cartesian
     elif variant == "beta-mean":
-        import torch.nn.functional as F
-        from torch.distributions import Beta
-
         from sb3_fed.distributions import BetaDistribution
 
-        def mean_concentration(self, beta_params):
-            # mode = mu = sigmoid(x_mu) exactly; the excess concentration s = softplus(x_s) is
-            # shared, so neither parameter alone can pin the Beta to an edge
-            x_mu, x_s = torch.split(beta_params, self.action_dim, dim=-1)
-            mu, excess = torch.sigmoid(x_mu), F.softplus(x_s)
-            self._excess_alpha, self._excess_beta = mu * excess, (1.0 - mu) * excess
-            self.distribution = Beta(1.0 + self._excess_alpha, 1.0 + self._excess_beta)
-            return self
-
-        BetaDistribution.proba_distribution = mean_concentration
+        BetaDistribution.proba_distribution = beta_mode_concentration
     elif variant in ("flight-only", "local-flight-only"):
         import sagin_envs.simulator as simulator
         import sb3_fed.credit as credit
