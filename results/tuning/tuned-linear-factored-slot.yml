@@ -49,3 +49,19 @@ SAGIN-Hotspot-v0:
     flight: cartesian
     observation: relative
     offset_scale: 100.0
+  svrpg:  # sagin-fed tune study svrpg-linear-factored-slot-cartesian-relative-offset100-tied-floor0.1-paper: best of 16 complete and 0 pruned trials (trial 0), mean validated rate 1032 kbps on tuning seeds 100, 101, 102
+    head: linear
+    credit: factored-slot
+    learning_rate: 0.0007338528297475621
+    gamma: 0.9
+    adam_beta1: 0.5
+    adam_beta2: 0.9999
+    adam_eps: 1.8680357711025665e-08
+    head_gain: 0.6111447969124154
+    phase_lr_scale: 247.63985677353782
+    iw_clip: null
+    phase_logits: tied
+    lr_floor: 0.1
+    flight: cartesian
+    observation: relative
+    offset_scale: 100.0
