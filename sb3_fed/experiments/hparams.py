@@ -24,7 +24,7 @@ Shipped files (``sb3_fed/hparams/``, named without ``.yml`` by ``--hparams NAME`
   vector tied across the elements, a step size decaying to 0.1 x) and the linear head, from their study and pilots on the tuning
   seeds (``--credit factored-slot`` picks it); FedPG-NP has its own study's values with the same
   options, FedPG-FP keeps FedPG-AP's (its study found nothing better beyond the repeat spread) and
-  SVRPG takes them until its study ends;
+  SVRPG keeps them too (its study's best was its first trial, these values);
 - ``untuned``: the settings the stored grid ran with (linear head, the budget's learning rate).
 
 Keys of the native methods (``fedpg-ap``, ``fedpg-np``, ``fedpg-fp``, ``svrpg``) and of the

@@ -16,8 +16,8 @@
 # `--hparams tuned-beyond-paper` or `--credit factored-slot` picks it. FedPG-AP and FedPG-NP have been
 # tuned with these options (FedPG-NP's study, 16 trials on the same tuning seeds, started from
 # FedPG-AP's values). FedPG-FP keeps FedPG-AP's values: its own study (16 settings) found none better
-# by more than repeated runs differ. SVRPG takes FedPG-AP's values (it has no nodes' step) until its
-# study ends.
+# by more than repeated runs differ. SVRPG keeps FedPG-AP's values (it has no nodes' step): its own
+# study (16 trials, started from them) found none better, trial 0 (these values) its best at 1,032 kbps.
 # The local learners have no entry: they keep the budget's settings. The file's previous versions
 # are results/paper-beyond-offset/hparams.yml (FedPG-NP on FedPG-AP's values),
 # results/paper-beyond-tied/hparams.yml (the offsets on the half-widths),
@@ -73,7 +73,7 @@ SAGIN-Hotspot-v0:
     flight: cartesian  # beyond the paper: the env's Cartesian flight step; the study's
     observation: relative  # beyond the paper: the users' offsets from the UAV appended to the state; the study's
     offset_scale: 100.0  # beyond the paper: the users' offsets read on 100 m, d / max(100 m, |d|); the study's were on the half-widths, 100 m chosen of 50/100/200 in pilots on tuning seeds 100/101/102 (results/tuning/pilots/offset_scale.jsonl)
-  svrpg:  # FedPG-AP's trial 6, unchanged and not measured for SVRPG (tuning seeds 100/101/102 are FedPG-AP's)
+  svrpg:  # FedPG-AP's trial 6, unchanged: the best of SVRPG's own study with these options (study svrpg-linear-factored-slot-cartesian-relative-offset100-tied-floor0.1-paper, trial 0: 1032.1 kbps, the mean of 1034/913/1149 on tuning seeds 100/101/102; the runner-up, trial 20, 1030.4)
     head: linear  # the study's head: linear, which beat the paper's sigmoid with these options in pilots (docs/tuning.md)
     credit: factored-slot  # beyond the paper: factored credit, the flight's reward-to-go baselined per slot; the study's
     learning_rate: 0.0007338528297475621  # FedPG-AP's: study fedpg-ap-linear-factored-slot-cartesian-relative-constant-paper, trial 6 (tied: the nodes take the same step)
