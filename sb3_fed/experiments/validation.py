@@ -71,7 +71,7 @@ from sagin_envs.files import atomic_path
 from sagin_envs.geometry import HANDOVER_RULES, satellite_position
 from sagin_envs.hotspot import build_config
 from sagin_envs.vector import SAGINVectorEnv
-from sb3_fed.evaluation import model_policy, validate_federation
+from sb3_fed.evaluation import ValidationResult, model_policy, validate_federation
 from sb3_fed.experiments.grid import CONFIG_VERSION, METHODS, Budget, get_budget
 from sb3_fed.experiments.intervals import bootstrap_interval, difference_interval
 from sb3_fed.experiments.models import load_model, make_run_federation
@@ -264,6 +264,31 @@ def run_validation(
     return out
 
 
+def validate_model_modes(model: Any, federation: Any, n_runs: int) -> dict[str, dict[str, ValidationResult]]:
+    """Validate every node's personalised policy of ``model`` in each of :data:`POLICY_MODES`
+    (paper Sec. V.D), on ``n_runs`` fresh environments per node of ``federation``.
+
+    Both modes see the same environments (:data:`VALIDATION_SEED`), and torch is reseeded before
+    each, so the sampled policy draws the same actions every time it is validated.
+
+    :param model: a trained FedPG model
+    :param federation: the run's federation (:func:`~sb3_fed.experiments.models.make_run_federation`)
+    :param n_runs: fresh environments per node
+    :return: mode -> node (``"node_0"``, ..., ``"all"``) -> its validation
+    """
+    results = {}
+    for mode in POLICY_MODES:
+        deterministic = mode == "deterministic"
+        th.manual_seed(VALIDATION_SEED)
+        results[mode] = validate_federation(
+            lambda n, d=deterministic: model_policy(model, node=n, deterministic=d),
+            federation,
+            n_runs=n_runs,
+            seed=VALIDATION_SEED,
+        )
+    return results
+
+
 def run_seed_validation(
     results: str | os.PathLike,
     budget: str | Budget = "quick",
@@ -310,16 +335,7 @@ def run_seed_validation(
         for run in runs:
             model, _ = load_model(run.run_dir)
             label = METHODS[run.spec.method][0]
-            for mode in POLICY_MODES:
-                deterministic = mode == "deterministic"
-                # the sampled policy draws from torch: the same draws every time
-                th.manual_seed(VALIDATION_SEED)
-                node_results = validate_federation(
-                    lambda n, model=model, d=deterministic: model_policy(model, node=n, deterministic=d),
-                    federation,
-                    n_runs=n_runs,
-                    seed=VALIDATION_SEED,
-                )
+            for mode, node_results in validate_model_modes(model, federation, n_runs).items():
                 for node, result in node_results.items():
                     rows.append([group, label, run.run_id, run.spec.seed, mode, node, result.mean_rate])
                 per_seed[mode].setdefault(group, []).append(node_results["all"].mean_rate)
@@ -506,4 +522,5 @@ __all__ = [
     "read_csv",
     "run_system_model",
     "run_validation",
+    "validate_model_modes",
 ]

@@ -21,10 +21,7 @@ import argparse
 import csv
 from pathlib import Path
 
-import torch as th
-
 from sagin_envs.files import atomic_path
-from sb3_fed.evaluation import model_policy, validate_federation
 from sb3_fed.experiments.intervals import bootstrap_interval, difference_interval
 from sb3_fed.experiments.models import load_model, make_run_federation
 from sb3_fed.experiments.results import (
@@ -34,7 +31,7 @@ from sb3_fed.experiments.results import (
     load_runs,
     read_run_config,
 )
-from sb3_fed.experiments.validation import VALIDATION_SEED
+from sb3_fed.experiments.validation import validate_model_modes
 
 HERE = Path(__file__).resolve().parents[1]
 HEADER = ["group", "run_id", "seed", "mode", "node", "mean_rate_kbps"]
@@ -83,28 +80,20 @@ def main() -> None:
     rows = [[r[k] for k in HEADER] for r in _read(out)]
     done = {r[1] for r in rows}
     seeds_csv = _read(results_dir / "validation" / "seeds.csv")
-    for group, runs in load_runs(results_dir, args.experiment, args.threshold_mode).items():
+    runs_by_group = load_runs(results_dir, args.experiment, args.threshold_mode)
+    for group, runs in runs_by_group.items():
         for run in runs:
             if run.run_id in done:
                 continue
             new = _copied_rows(results_dir, group, run, seeds_csv)
             if not new and (run.run_dir / "model.zip").exists():
                 model, _ = load_model(run.run_dir)
-                federation = make_run_federation(run.spec)
-                for mode in ("deterministic", "sampled"):
-                    th.manual_seed(VALIDATION_SEED)
-                    results = validate_federation(
-                        lambda n, m=model, d=mode == "deterministic": model_policy(
-                            m, node=n, deterministic=d
-                        ),
-                        federation,
-                        n_runs=args.runs,
-                        seed=VALIDATION_SEED,
-                    )
-                    new += [
-                        [group, run.run_id, run.spec.seed, mode, node, r.mean_rate]
-                        for node, r in results.items()
-                    ]
+                by_mode = validate_model_modes(model, make_run_federation(run.spec), args.runs)
+                new = [
+                    [group, run.run_id, run.spec.seed, mode, node, r.mean_rate]
+                    for mode, results in by_mode.items()
+                    for node, r in results.items()
+                ]
             if not new:
                 print(f"{run.run_id}: no model and no validated copy, skipped")
                 continue
@@ -114,7 +103,7 @@ def main() -> None:
 
     # the sampled policy's training reward: the mean total reward over the final 10,000 traces
     by_group: dict[str, dict[str, list[float]]] = {"training": {}}
-    for group, runs in load_runs(results_dir, args.experiment, args.threshold_mode).items():
+    for group, runs in runs_by_group.items():
         for run in runs:
             final = final_window_mean(run.metrics, "total_reward", final_traces(run.spec))
             by_group["training"].setdefault(group, []).append(final)
