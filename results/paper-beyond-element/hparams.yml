@@ -3,7 +3,7 @@
 # the study's best when it ended (16 trials) and is not shipped: its margin on the tuning seeds is
 # inside the repeat spread and its sampled policy is far worse there (docs/tuning.md, item 2). The
 # header below is the one it had while it was briefly the shipped file.
-# FedPG-AP with the options beyond the paper (docs/tuning.md, "What holds the learned policies
+# FedPG-AP with the options beyond the paper (docs/studies.md, "What holds the learned policies
 # back"): the env's Cartesian flight (flight: cartesian), the users' offsets from the UAV in the state,
 # read on 100 m (observation: relative, offset_scale), factored credit with the flight's reward-to-go
 # baselined per slot (credit: factored-slot), the RIS phases as one learned vector with its own step

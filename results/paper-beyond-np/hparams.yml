@@ -1,4 +1,4 @@
-# FedPG-AP with the options beyond the paper (docs/tuning.md, "What holds the learned policies
+# FedPG-AP with the options beyond the paper (docs/studies.md, "What holds the learned policies
 # back"): the env's Cartesian flight (flight: cartesian), the users' offsets from the UAV in the state
 # (observation: relative), factored credit with the flight's reward-to-go baselined per slot
 # (credit: factored-slot), the RIS phases as one learned vector with its own step size, tied across

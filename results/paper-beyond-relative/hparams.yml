@@ -1,7 +1,7 @@
 # The settings of results/paper-beyond-relative: sb3_fed/hparams/tuned-beyond-paper.yml as it was on
 # 2026-12-21 (the four options, the constant phase vector, a constant step size). Kept here so that those runs resume and
 # reproduce with --hparams results/paper-beyond-relative/hparams.yml after the shipped file moved on.
-# FedPG-AP with the four options beyond the paper (docs/tuning.md, "What holds the learned
+# FedPG-AP with the four options beyond the paper (docs/studies.md, "What holds the learned
 # policies back"): the env's Cartesian flight (flight: cartesian), the users' offsets from the UAV in
 # the state (observation: relative), factored credit with the flight's reward-to-go baselined per slot
 # (credit: factored-slot) and the RIS phases as one learned vector with its own step size

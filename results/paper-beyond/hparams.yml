@@ -1,7 +1,7 @@
 # The settings of results/paper-beyond and results/paper/byzantine: sb3_fed/hparams/tuned-beyond-paper.yml as it
 # was until 2026-12-21 (the three options, sigmoid head). Kept here so that those runs resume and
 # reproduce with --hparams results/paper-beyond/hparams.yml after the shipped file moved on.
-# FedPG-AP with the three options beyond the paper (docs/tuning.md, "What holds the learned
+# FedPG-AP with the three options beyond the paper (docs/studies.md, "What holds the learned
 # policies back"): the env's Cartesian flight (flight: cartesian), factored credit with the flight's
 # reward-to-go baselined per slot (credit: factored-slot) and the RIS phases as one learned vector
 # with its own step size (phase_logits: constant, phase_lr_scale). Chosen by `sagin-fed tune --method
