@@ -695,6 +695,30 @@ def draw_params(trial: Any, config: StudyConfig) -> dict[str, Any]:
     return params
 
 
+#: the lock file, in the study's folder, that workers take to claim a trial (:func:`ask_trial`)
+ASK_LOCK_FILE = "ask.lock"
+
+
+def ask_trial(study: Any, study_dir: Path, timeout: float = -1) -> Any:
+    """``study.ask()`` under the study folder's lock, so that each waiting trial goes to one worker.
+
+    ``ask`` takes a waiting trial (the baseline, or a retry from :func:`recover_stale`) by reading
+    its state and then marking it running. SQLite has no row locks, so two workers asking at once
+    could both read it as waiting and both train it, into the same run folders: seen on
+    2026-12-22, when both workers of a resumed study trained the retry of trial 3. The lock makes
+    the read and the write one step among the workers of this machine.
+
+    :param study: the Optuna study
+    :param study_dir: its folder (where the lock file lives)
+    :param timeout: seconds to wait for the lock; -1: as long as it takes
+    :return: the new trial
+    """
+    from filelock import FileLock
+
+    with FileLock(Path(study_dir) / ASK_LOCK_FILE, timeout=timeout):
+        return study.ask()
+
+
 def _finished(study: Any) -> int:
     optuna = _import_optuna()
     states = (optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.PRUNED)
@@ -722,7 +746,7 @@ def _worker(
     study = load_study(config, Path(study_dir), storage, worker)
     done = failures = 0
     while done < quota:
-        trial = study.ask()
+        trial = ask_trial(study, Path(study_dir))
         group = trial.user_attrs.get("run_group", f"trial{trial.number:04d}")
         trial.set_user_attr("run_group", group)
         params = draw_params(trial, config)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import multiprocessing
 import os
 import signal
 import subprocess
@@ -19,8 +20,10 @@ from optuna.trial import TrialState, create_trial  # noqa: E402
 from sb3_fed.experiments import hparams as hp  # noqa: E402
 from sb3_fed.experiments.results import DONE_FILE, METRICS_FILE, read_metrics  # noqa: E402
 from sb3_fed.experiments.tuning import (  # noqa: E402
+    ASK_LOCK_FILE,
     TUNING_VALIDATION_SEED,
     StudyConfig,
+    ask_trial,
     baseline_params,
     draw_params,
     file_settings,
@@ -75,6 +78,51 @@ def test_recover_stale_retries_only_fully_drawn_trials(tmp_path):
     again = study.ask()
     assert again.number == 2
     assert draw_params(again, config) == params  # the enqueued settings, not a fresh draw
+
+
+def test_ask_waits_for_the_study_lock(tmp_path):
+    """A worker claims a trial only while it holds the study's lock (else two take the same retry)."""
+    from filelock import FileLock, Timeout
+
+    config = _config()
+    study = load_study(config, tmp_path)
+    study.enqueue_trial({"learning_rate": 0.01}, user_attrs={"run_group": "trial0000"})
+    with FileLock(tmp_path / ASK_LOCK_FILE):
+        with pytest.raises(Timeout):
+            ask_trial(study, tmp_path, timeout=0.2)
+        assert [t.state.name for t in study.get_trials(deepcopy=False)] == ["WAITING"]
+    trial = ask_trial(study, tmp_path, timeout=5)
+    assert trial.number == 0 and trial.user_attrs["run_group"] == "trial0000"
+    assert [t.state.name for t in study.get_trials(deepcopy=False)] == ["RUNNING"]
+
+
+def _ask_repeatedly(config_dict: dict, study_dir: str, worker: int, times: int, barrier, out) -> None:
+    config = StudyConfig(**{**config_dict, "seeds": tuple(config_dict["seeds"])})
+    study = load_study(config, Path(study_dir), worker=worker)
+    barrier.wait()
+    out.put([ask_trial(study, Path(study_dir)).user_attrs.get("run_group") for _ in range(times)])
+
+
+def test_workers_asking_at_once_take_different_retries(tmp_path):
+    """Two processes released together claim the waiting retries between them, none twice.
+
+    Without the lock they took the same one in about half the runs of a single pair of asks."""
+    config = _config()
+    study = load_study(config, tmp_path)
+    retries = [f"trial{n:04d}" for n in range(12)]
+    for group in retries:
+        study.enqueue_trial({}, user_attrs={"run_group": group})
+    context = multiprocessing.get_context("spawn")
+    barrier, out = context.Barrier(2), context.Queue()
+    args = (config.to_dict(), str(tmp_path))
+    processes = [context.Process(target=_ask_repeatedly, args=(*args, i, 6, barrier, out)) for i in range(2)]
+    for process in processes:
+        process.start()
+    claimed = out.get(timeout=120) + out.get(timeout=120)
+    for process in processes:
+        process.join(timeout=60)
+    assert sorted(claimed) == retries
+    assert _states(load_study(config, tmp_path)) == {"RUNNING": 12}
 
 
 def test_workers_and_resumed_processes_draw_different_settings(tmp_path):
