@@ -41,7 +41,7 @@ from statistics import fmean
 from typing import Any
 
 from sagin_envs.argtypes import at_least_two, non_negative_int, positive_int
-from sagin_envs.config import FLIGHT_MODELS, OBSERVATIONS
+from sagin_envs.config import FLIGHT_MODELS, HANDOVERS, LOS_MODELS, OBSERVATIONS
 from sb3_fed.common.constants import THRESHOLD_MODES
 from sb3_fed.experiments.backends import BACKENDS
 from sb3_fed.experiments.grid import (
@@ -340,6 +340,8 @@ def _tune_config(args: argparse.Namespace) -> Any:
         flight=args.flight,
         observation=args.observation,
         offset_scale=args.offset_scale,
+        los=args.los,
+        handover=args.handover,
         phase_logits=args.phase_logits,
         lr_floor=args.lr_floor,
         element_lr_scale=args.element_lr_scale,
@@ -803,6 +805,19 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="L",
         help="with --observation relative: read the users' offsets on L metres, d / max(L, |d|) (beyond the "
         "paper; default: the hotspot's half-widths per axis; docs/envs.md). Fixed for the study, not searched",
+    )
+    tune.add_argument(
+        "--los",
+        choices=LOS_MODELS,
+        default="ones",
+        help="the env's line of sight: ones (the paper's, default) or upa (steering vectors of a planar RIS, "
+        "beyond the paper; docs/envs.md). Fixed for the study, not searched",
+    )
+    tune.add_argument(
+        "--handover",
+        choices=HANDOVERS,
+        default="paper",
+        help="the satellite handover: paper (default) or elevation (the highest satellite; docs/envs.md)",
     )
     tune.add_argument(
         "--baseline",

@@ -43,7 +43,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from sagin_envs.config import FLIGHT_MODELS, OBSERVATIONS
+from sagin_envs.config import FLIGHT_MODELS, HANDOVERS, LOS_MODELS, OBSERVATIONS
 from sb3_fed.experiments.grid import CREDITS, METHODS, PHASE_LOGITS, Budget, RunSpec, get_budget
 
 #: the Gymnasium id of the SAGIN hotspot env: the env key of the ``paper`` budget
@@ -110,7 +110,8 @@ class Key:
 #: key -> what it sets and its range. The native keys are RunSpec fields (``head`` is
 #: ``output_activation``; ``adam_beta1/2`` are ``adam_betas``); the learner keys go to
 #: ``local_learner_kwargs`` (``learning_rate`` and ``gamma`` also to the RunSpec's own fields);
-#: ``flight``, ``observation`` and ``offset_scale`` are the env's (:data:`ENV_KEYS`), added to the budget's ``env_kwargs``
+#: ``flight``, ``observation``, ``offset_scale``, ``los`` and ``handover`` are the env's (:data:`ENV_KEYS`), added
+#: to the budget's ``env_kwargs``
 KEYS: dict[str, Key] = {
     "learning_rate": Key(
         "any", 0.0, 1.0, low_open=True, doc="step size (master and nodes, or the learner's)"
@@ -150,6 +151,10 @@ KEYS: dict[str, Key] = {
         nullable=True,
         doc="the length (m) the users' offsets are read on (SystemConfig(offset_scale=...))",
     ),
+    "los": Key("any", choices=LOS_MODELS, doc="the env's line of sight (SystemConfig(los=...))"),
+    "handover": Key(
+        "any", choices=HANDOVERS, doc="the env's satellite handover (SystemConfig(handover=...))"
+    ),
     "ent_coef": Key(LEARNER, 0.0, 1.0, doc="entropy coefficient of PPO / A2C"),
     "gae_lambda": Key(LEARNER, 0.0, 1.0, doc="GAE lambda of PPO / A2C"),
     "max_grad_norm": Key(LEARNER, 0.0, 100.0, low_open=True, doc="gradient clipping of PPO / A2C"),
@@ -158,7 +163,7 @@ KEYS: dict[str, Key] = {
 
 
 #: the keys that configure the env, not the learner
-ENV_KEYS = ("flight", "observation", "offset_scale")
+ENV_KEYS = ("flight", "observation", "offset_scale", "los", "handover")
 
 
 def env_key(budget: str | Budget) -> str:
@@ -288,8 +293,8 @@ def spec_settings(entry: Mapping[str, Any], method: str, budget: str | Budget = 
     """The :class:`~sb3_fed.experiments.grid.RunSpec` fields of one file entry.
 
     Native methods: the keys are RunSpec fields (``head`` -> ``output_activation``,
-    ``adam_beta1/2`` -> ``adam_betas``, ``adam_eps``). Every method: the env keys (``flight``,
-    ``observation``) go into ``env_kwargs``, on top of the budget's. Local learners: ``learning_rate``,
+    ``adam_beta1/2`` -> ``adam_betas``, ``adam_eps``). Every method: the env keys (:data:`ENV_KEYS`)
+    go into ``env_kwargs``, on top of the budget's. Local learners: ``learning_rate``,
     ``gamma`` and the learner keys go into ``local_learner_kwargs``, built on the budget's
     (:meth:`~sb3_fed.experiments.grid.Budget.learner_kwargs`); ``learning_rate`` and ``gamma``
     also set the RunSpec's own fields.

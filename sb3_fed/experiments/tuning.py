@@ -51,7 +51,7 @@ from typing import Any
 
 import numpy as np
 
-from sagin_envs.config import FLIGHT_MODELS, OBSERVATIONS, SystemConfig
+from sagin_envs.config import FLIGHT_MODELS, HANDOVERS, LOS_MODELS, OBSERVATIONS, SystemConfig
 from sagin_envs.files import atomic_path
 from sb3_fed.common.checks import check_choice, check_float, check_int, check_positive_int
 from sb3_fed.common.constants import PAPER_THRESHOLDS
@@ -102,6 +102,10 @@ class StudyConfig:
     :param offset_scale: with ``observation="relative"``, the length in metres the users' offsets
         are read on (``SystemConfig(offset_scale=...)``, beyond the paper); None (default): the
         hotspot's half-widths. A fixed setting of the study, not searched; every method
+    :param los: the env's line of sight, ``"ones"`` (the paper's) or ``"upa"`` (planar-array steering
+        vectors, beyond the paper, ``SystemConfig(los=...)``); every method
+    :param handover: the satellite handover, ``"paper"`` or ``"elevation"`` (the highest satellite,
+        ``SystemConfig(handover=...)``); every method
     :param phase_logits: ``"state"`` (the paper's network), ``"constant"`` (one learned phase
         vector, ``FedPolicy(phase_logits=...)``) or ``"tied"`` (that vector as a row shared by the
         elements plus their offsets); with a vector its step-size multiple ``phase_lr_scale`` is
@@ -132,6 +136,8 @@ class StudyConfig:
     flight: str = "polar"
     observation: str = "paper"
     offset_scale: float | None = None
+    los: str = "ones"
+    handover: str = "paper"
     phase_logits: str = "state"
     lr_floor: float = 1.0
     element_lr_scale: float = 1.0
@@ -155,6 +161,8 @@ class StudyConfig:
             scale = check_float("offset_scale", self.offset_scale, key.low, key.high, low_open=key.low_open)
             SystemConfig(observation=self.observation, offset_scale=scale)  # the env's rule: relative only
             set_(self, "offset_scale", scale)
+        check_choice("los", self.los, LOS_MODELS, "line-of-sight models")
+        check_choice("handover", self.handover, HANDOVERS, "handover rules")
         check_choice("phase_logits", self.phase_logits, PHASE_LOGITS, "sources")
         set_(self, "lr_floor", check_float("lr_floor", self.lr_floor, 0.0, 1.0, low_open=True))
         # the runs' own rule (the range, tied logits only), as a native run checks it; the local
@@ -202,10 +210,11 @@ class StudyConfig:
     @property
     def name(self) -> str:
         """The study's name and folder:
-        ``METHOD[-HEAD-CREDIT][-cartesian|-waypoint][-relative[-offsetL]][-constant|-tied[-elementK]][-floorF]-BUDGET``."""
+        ``METHOD[-HEAD-CREDIT][-cartesian|-waypoint][-relative[-offsetL]][-upa][-elevation][-constant|-tied[-elementK]][-floorF]-BUDGET``."""
         parts = [self.method] + ([self.head, self.credit] if self.head else [])
         parts += [self.flight] * (self.flight != "polar") + ["relative"] * (self.observation == "relative")
         parts += [f"offset{self.offset_scale:g}"] if self.offset_scale is not None else []
+        parts += [self.los] * (self.los != "ones") + [self.handover] * (self.handover != "paper")
         parts += [self.phase_logits] * (self.phase_logits != "state")
         parts += [f"element{self.element_lr_scale:g}"] * (self.element_lr_scale != 1.0)
         parts += [f"floor{self.lr_floor:g}"] * (self.lr_floor != 1.0)
@@ -310,6 +319,8 @@ def baseline_params(
             spec.env_kwargs.get("flight", "polar"),
             spec.env_kwargs.get("observation", "paper"),
             spec.env_kwargs.get("offset_scale"),
+            spec.env_kwargs.get("los", "ones"),
+            spec.env_kwargs.get("handover", "paper"),
         )
         if (head, spec.credit, *env, spec.phase_logits, spec.element_lr_scale, spec.lr_floor) != (
             config.head,
@@ -317,6 +328,8 @@ def baseline_params(
             config.flight,
             config.observation,
             config.offset_scale,
+            config.los,
+            config.handover,
             config.phase_logits,
             config.element_lr_scale,
             config.lr_floor,
@@ -349,7 +362,8 @@ def baseline_params(
         raise ValueError(
             f"baseline {baseline} has no {config.method} entry at {hp.env_key(config.budget)} with the study's "
             f"head={config.head}, credit={config.credit}, flight={config.flight}, observation={config.observation}, "
-            f"offset_scale={config.offset_scale}, phase_logits={config.phase_logits}, "
+            f"offset_scale={config.offset_scale}, los={config.los}, handover={config.handover}, "
+            f"phase_logits={config.phase_logits}, "
             f"element_lr_scale={config.element_lr_scale}, lr_floor={config.lr_floor}"
         )
     return None
@@ -379,6 +393,10 @@ def file_settings(params: Mapping[str, Any], config: StudyConfig) -> dict[str, A
         values["observation"] = config.observation
     if config.offset_scale is not None:
         values["offset_scale"] = config.offset_scale
+    if config.los != "ones":
+        values["los"] = config.los
+    if config.handover != "paper":
+        values["handover"] = config.handover
     return hp.check_settings("<trial>", hp.env_key(config.budget), config.method, values)
 
 
@@ -854,6 +872,8 @@ _LATER_STUDY_FIELDS = {
     "flight": "polar",
     "observation": "paper",
     "offset_scale": None,
+    "los": "ones",
+    "handover": "paper",
     "phase_logits": "state",
     "element_lr_scale": 1.0,
     "lr_floor": 1.0,

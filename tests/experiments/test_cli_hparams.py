@@ -70,6 +70,9 @@ def test_tune_flags_fix_the_studys_options():
         == "fedpg-ap-linear-factored-slot-cartesian-relative-offset50-tied-element0.1-floor0.5-test"
     )
     assert config.seeds == (100, 101)
+    assert (config.los, config.handover) == ("ones", "paper")
+    upa = cli.build_parser().parse_args(["tune", *flags.split(), "--los", "upa", "--handover", "elevation"])
+    assert "-offset50-upa-elevation-tied-" in cli._tune_config(upa).name
     bad = cli.build_parser().parse_args(["tune", "--method", "fedpg-ap", "--element-lr-scale", "0.1"])
     with pytest.raises(ValueError, match=r"element_lr_scale=0\.1 needs phase_logits='tied'"):
         cli._tune_config(bad)

@@ -114,6 +114,11 @@ def _write(tmp_path, text):
             "SAGIN-Hotspot-v0:\n  fedpg-ap:\n    offset_scale: -5\n",
             "offset_scale must be a number in (0, 10000] or null",
         ),
+        ("SAGIN-Hotspot-v0:\n  fedpg-ap:\n    los: ula\n", "los must be one of ones, upa"),
+        (
+            "SAGIN-Hotspot-v0:\n  ppo-local:\n    handover: nearest\n",
+            "handover must be one of paper, elevation",
+        ),
         (
             "SAGIN-Hotspot-v0:\n  fedpg-ap:\n    element_lr_scale: 2\n",
             "element_lr_scale must be a number in (0, 1]",
@@ -208,6 +213,17 @@ def test_the_offset_scale_reaches_the_env():
         RunSpec.from_budget(
             "fedpg-ap", "test", env_kwargs={**BUDGETS["test"].env_kwargs, "offset_scale": 100}
         )
+
+
+def test_the_line_of_sight_and_handover_reach_the_env():
+    entry = {"los": "upa", "handover": "elevation"}
+    for method in ("fedpg-ap", "ppo-local"):
+        spec = RunSpec.from_budget(method, "test", **hp.spec_settings(entry, method, "test"))
+        assert spec.env_kwargs == {**BUDGETS["test"].env_kwargs, **entry}
+    from sb3_fed.experiments.models import make_run_federation
+
+    config = make_run_federation(spec).make_env(0).unwrapped.config
+    assert (config.los, config.handover) == ("upa", "elevation")
 
 
 def test_tuned_beyond_paper_carries_the_options():

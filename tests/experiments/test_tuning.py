@@ -473,6 +473,37 @@ def test_a_study_of_the_offset_scale_names_it_and_carries_it(tmp_path):
     _check_study_file(study_dir, _config(n_trials=1))  # a study begun before the option read the half-widths
 
 
+def test_a_study_of_the_planar_line_of_sight_names_it_and_carries_it(tmp_path):
+    config = _config(credit="factored-slot", flight="cartesian", los="upa", handover="elevation")
+    assert config.name == "fedpg-ap-sigmoid-factored-slot-cartesian-upa-elevation-test"
+    assert _config(los="upa").name == "fedpg-ap-sigmoid-joint-upa-test"
+    # a file of the paper's line of sight is another study's
+    with pytest.raises(ValueError, match=r"los=upa, handover=elevation"):
+        baseline_params(config, _baseline_file(tmp_path, "state", phase_lr_scale=1.0))
+    path = _baseline_file(tmp_path, "state", phase_lr_scale=1.0, los="upa", handover="elevation")
+    _, params = baseline_params(config, path)
+    spec = trial_spec(config, params, "x", 100)
+    assert (spec.env_kwargs["los"], spec.env_kwargs["handover"]) == ("upa", "elevation")
+    assert {k: file_settings(params, config)[k] for k in ("los", "handover")} == {
+        "los": "upa",
+        "handover": "elevation",
+    }
+    learner = _config(method="ppo-local", los="upa", handover="elevation")
+    assert learner.name == "ppo-local-upa-elevation-test"
+    assert trial_spec(learner, {"learning_rate": 1e-3}, "x", 100).env_kwargs["los"] == "upa"
+    with pytest.raises(ValueError, match="unknown los 'ula'; valid line-of-sight models: ones, upa"):
+        _config(los="ula")
+    from sb3_fed.experiments.tuning import _check_study_file
+
+    study_dir = tmp_path / "old"
+    study_dir.mkdir()
+    old = {k: v for k, v in _config(n_trials=1).to_dict().items() if k not in ("los", "handover")}
+    (study_dir / "study.json").write_text(json.dumps({"config": old}))
+    _check_study_file(study_dir, _config(n_trials=1))  # a study begun before the options ran the paper's
+    with pytest.raises(ValueError, match="los differ"):
+        _check_study_file(study_dir, _config(n_trials=1, los="upa"))
+
+
 @pytest.mark.parametrize(("field", "part"), [("lr_floor", "floor0.1"), ("element_lr_scale", "element0.1")])
 def test_a_fixed_step_setting_names_the_study_and_reaches_every_trial(tmp_path, field, part):
     # the decaying step (lr_floor) and the tied vector's slower offsets (element_lr_scale)
