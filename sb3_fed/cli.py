@@ -829,7 +829,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--phase-logits",
         choices=PHASE_LOGITS,
         default="state",
-        help="the RIS phase logits (native methods): state (head outputs, the paper's network, default), "
+        help="the RIS phase logits (every method): state (head outputs, the paper's network, default), "
         "constant (one learned vector with its own step size, searched) or tied (that vector as a row "
         "shared by the elements plus their offsets; docs/modules/fedpg.md)",
     )

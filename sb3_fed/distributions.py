@@ -31,6 +31,14 @@ from torch import nn
 from torch.distributions import Beta
 from torch.nn import functional as F
 
+#: where the RIS phase logits come from: ``"state"`` (the head, the paper), ``"constant"`` (one
+#: learned vector) or ``"tied"`` (one learned vector: a row shared by the elements plus their own offsets)
+PHASE_LOGITS = ("state", "constant", "tied")
+#: the phase-logit sources that are learned vectors, not head outputs
+PHASE_VECTORS = ("constant", "tied")
+#: the parameters of a learned phase vector (the offsets, then the shared row of ``"tied"``)
+PHASE_PARAMETERS = ("phase_logits", "phase_shared_logits")
+
 SelfBetaDistribution = TypeVar("SelfBetaDistribution", bound="BetaDistribution")
 SelfBatchedCategoricalDistribution = TypeVar(
     "SelfBatchedCategoricalDistribution", bound="BatchedCategoricalDistribution"

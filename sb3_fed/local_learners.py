@@ -29,7 +29,8 @@ parameters                                         layer
 ``features_extractor`` (shared, or the actor's)    z = 0, with the first hidden layer
 ``mlp_extractor.policy_net`` Linear k              z = k (an activation with parameters joins the
                                                    Linear before it)
-``action_net`` and ``log_std``                     z = Z - 1, the head (always global)
+``action_net``, ``log_std`` and a phase vector     z = Z - 1, the head (always global)
+(``phase_logits``, ``phase_shared_logits``)
 ``mlp_extractor.value_net``, ``value_net``,        local: never aggregated, each node keeps its own
 ``vf_features_extractor``                          critic
 =================================================  ================================================
@@ -86,6 +87,7 @@ from torch import nn
 
 from sb3_fed.common.hybrid_policy import HybridActorCriticPolicy
 from sb3_fed.common.vec_env import BatchedVecEnv
+from sb3_fed.distributions import PHASE_PARAMETERS
 from sb3_fed.estimators import check_finite
 from sb3_fed.fedpg.policies import FedPolicy
 from sb3_fed.local_round import EpochPlan, LocalEstimator, LocalRound, NodeTask
@@ -273,6 +275,7 @@ def actor_critic_layer_map(policy: nn.Module) -> LayerMap:
     n_hidden = sum(isinstance(module, nn.Linear) for module in policy_net)
     head = n_hidden  # z of the head, Z = n_hidden + 1
     layer_of = {"features_extractor": 0, "pi_features_extractor": 0, "action_net": head, "log_std": head}
+    layer_of.update(dict.fromkeys(PHASE_PARAMETERS, head))  # a phase vector is part of the head
     z = -1
     for index, module in enumerate(policy_net):
         z += isinstance(module, nn.Linear)

@@ -3,9 +3,10 @@
 A cycle that only works because one side imports inside a function is a cycle all the same (it
 breaks as soon as someone moves the import to the top), so the graph below has every import of
 every module: top-level, inside functions and classes, but not the ``if TYPE_CHECKING:`` ones,
-which never run. The implicit import of a module's parent packages is left out: Python
-initialises a package before its submodules, so ``pkg/__init__`` importing ``pkg.sub`` is no
-cycle.
+which never run. Importing ``pkg.sub`` first initialises ``pkg``, so the graph has that edge
+too, unless ``pkg`` is an ancestor of the importing module (Python initialised it before the
+module began): ``pkg/__init__`` importing ``pkg.sub`` is no cycle, but ``other`` importing
+``pkg.sub`` while ``pkg/__init__`` imports a module that imports ``other`` is one.
 """
 
 from __future__ import annotations
@@ -68,7 +69,10 @@ def import_graph(root: Path = ROOT, packages: tuple[str, ...] = PACKAGES) -> dic
     graph = {}
     for name, path in files.items():
         package = name if path.name == "__init__.py" else name.rpartition(".")[0]
-        graph[name] = _imports(ast.parse(path.read_text(), str(path)), package, modules) - {name}
+        imported = _imports(ast.parse(path.read_text(), str(path)), package, modules)
+        own = {".".join(name.split(".")[:i]) for i in range(1, len(name.split(".")) + 1)}
+        parents = {".".join(m.split(".")[:i]) for m in imported for i in range(1, len(m.split(".")))}
+        graph[name] = (imported | (parents & modules)) - own
     return graph
 
 
@@ -108,8 +112,23 @@ def test_the_graph_sees_imports_inside_functions(tmp_path):
         "from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    from pkg.one import f\nfrom . import one\n"
     )
     graph = import_graph(tmp_path, ("pkg",))
-    assert graph["pkg.one"] == {"pkg", "pkg.two"} and graph["pkg.two"] == {"pkg", "pkg.one"}
+    # `from pkg import two` initialises pkg, an ancestor of both: initialised before them, no edge
+    assert graph["pkg.one"] == {"pkg.two"} and graph["pkg.two"] == {"pkg.one"}
     assert find_cycle(graph) in (["pkg.one", "pkg.two", "pkg.one"], ["pkg.two", "pkg.one", "pkg.two"])
+
+
+def test_the_graph_sees_the_parent_package_a_submodule_import_initialises(tmp_path):
+    package = tmp_path / "pkg"
+    (package / "sub").mkdir(parents=True)
+    (package / "__init__.py").write_text("")
+    (package / "sub" / "__init__.py").write_text("from pkg.sub.a import f\n")
+    (package / "sub" / "a.py").write_text("from pkg.other import g\n")
+    (package / "sub" / "b.py").write_text("")
+    (package / "other.py").write_text("from pkg.sub.b import h\n")  # runs pkg/sub/__init__ first
+    graph = import_graph(tmp_path, ("pkg",))
+    assert graph["pkg.other"] == {"pkg.sub", "pkg.sub.b"}
+    assert graph["pkg.sub.a"] == {"pkg.other"}  # its own package pkg.sub is initialised first
+    assert find_cycle(graph) == ["pkg.other", "pkg.sub", "pkg.sub.a", "pkg.other"]
 
 
 @pytest.mark.parametrize("package", PACKAGES)

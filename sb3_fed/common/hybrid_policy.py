@@ -48,7 +48,7 @@ from torch import nn
 from torch.distributions import Beta, kl_divergence, register_kl
 from torch.distributions import Distribution as TorchDistribution
 
-from sb3_fed.distributions import HybridDistribution
+from sb3_fed.distributions import PHASE_LOGITS, PHASE_VECTORS, HybridDistribution
 
 SelfBoxHybridDistribution = TypeVar("SelfBoxHybridDistribution", bound="BoxHybridDistribution")
 
@@ -259,6 +259,19 @@ class HybridActorCriticPolicy(ActorCriticPolicy):
     :param flight_dim: Number of leading continuous flight values d (2 in the paper: yaw, distance).
     :param output_activation: ``None`` (default, plain logits) or ``"sigmoid"`` (the paper's
         "Sigmoid output", which caps each level's probability near ``e / (e + C - 1)``).
+    :param phase_logits: Where the phase logits come from, as in
+        :class:`~sb3_fed.fedpg.policies.FedPolicy`: ``"state"`` (default: the head's outputs, as in
+        the paper), ``"constant"`` (beyond the paper: one learned vector ``phase_logits`` of M x C
+        logits, the same in every state; the head then gives only the Beta parameters) or
+        ``"tied"`` (beyond the paper: z[m, l] = c[l] + b[m, l], a row c shared by the elements,
+        ``phase_shared_logits``, plus each element's offsets b; c's gradient sums all M elements').
+        Both vectors start at 0 (uniform phases) and belong to the head's layer of the federation.
+    :param phase_lr_scale: With a phase vector, its step size as a multiple of the policy's. SB3's
+        algorithms set every parameter group's learning rate at each ``train()``, so the multiple
+        is a reparametrisation: the stored vector is z / ``phase_lr_scale``. Adam and RMSprop
+        (PPO's and A2C's optimizers) take steps that do not depend on the gradient's scale (up to
+        their ``eps``), so z moves ``phase_lr_scale`` times as far per step, as FedPolicy's own
+        parameter group does; with plain SGD it would be the square. Must be finite and > 0; other than 1 only with a vector.
     """
 
     action_dist: BoxHybridDistribution
@@ -281,6 +294,8 @@ class HybridActorCriticPolicy(ActorCriticPolicy):
         phase_levels: int | None = None,
         flight_dim: int = 2,
         output_activation: str | None = None,
+        phase_logits: str = "state",
+        phase_lr_scale: float = 1.0,
     ):
         if phase_levels is None:
             raise ValueError(
@@ -295,6 +310,18 @@ class HybridActorCriticPolicy(ActorCriticPolicy):
         self.flight_dim = _check_int("flight_dim", flight_dim, 1)
         self.n_elements = check_flat_hybrid_action_space(action_space, self.flight_dim)
         self.output_activation = output_activation
+        if phase_logits not in PHASE_LOGITS:
+            raise ValueError(f"phase_logits must be one of {PHASE_LOGITS}, got {phase_logits!r}")
+        self.phase_logits_source = phase_logits
+        scale = float(phase_lr_scale)
+        if not (np.isfinite(scale) and scale > 0):
+            raise ValueError(f"phase_lr_scale must be a finite number > 0, got {phase_lr_scale!r}")
+        if scale != 1.0 and phase_logits not in PHASE_VECTORS:
+            raise ValueError(
+                f"phase_lr_scale={phase_lr_scale!r} needs phase_logits in {PHASE_VECTORS} (the state-dependent "
+                f"logits take the policy's step), got phase_logits={phase_logits!r}"
+            )
+        self.phase_lr_scale = scale
         super().__init__(
             observation_space,
             action_space,
@@ -321,6 +348,8 @@ class HybridActorCriticPolicy(ActorCriticPolicy):
                 phase_levels=self.phase_levels,
                 flight_dim=self.flight_dim,
                 output_activation=self.output_activation,
+                phase_logits=self.phase_logits_source,
+                phase_lr_scale=self.phase_lr_scale,
             )
         )
         return data
@@ -335,7 +364,17 @@ class HybridActorCriticPolicy(ActorCriticPolicy):
             self.flight_dim, self.n_elements, self.phase_levels, output_activation=self.output_activation
         )
         self._build_mlp_extractor()
-        self.action_net = self.action_dist.proba_distribution_net(latent_dim=self.mlp_extractor.latent_dim_pi)
+        latent_dim = self.mlp_extractor.latent_dim_pi
+        self.phase_logits: nn.Parameter | None = None
+        self.phase_shared_logits: nn.Parameter | None = None
+        if self.phase_logits_source in PHASE_VECTORS:
+            # the head gives the Betas only; the phases are one vector, like a Gaussian's log_std
+            self.action_net = nn.Linear(latent_dim, 2 * self.flight_dim)
+            self.phase_logits = nn.Parameter(th.zeros(self.n_elements * self.phase_levels))
+            if self.phase_logits_source == "tied":
+                self.phase_shared_logits = nn.Parameter(th.zeros(self.phase_levels))
+        else:
+            self.action_net = self.action_dist.proba_distribution_net(latent_dim=latent_dim)
         self.value_net = nn.Linear(self.mlp_extractor.latent_dim_vf, 1)
 
         if self.ortho_init:
@@ -355,7 +394,26 @@ class HybridActorCriticPolicy(ActorCriticPolicy):
         :param latent_pi: Latent code of the actor.
         :return: The action distribution, parametrised.
         """
-        return self.action_dist.proba_distribution(self.action_net(latent_pi))
+        params = self.action_net(latent_pi)
+        vector = self.phase_vector_logits()
+        if vector is not None:
+            params = th.cat([params, vector.expand(*params.shape[:-1], -1)], dim=-1)
+        return self.action_dist.proba_distribution(params)
+
+    def phase_vector_logits(self) -> th.Tensor | None:
+        """
+        The state-independent phase logits z (M x C, element by element), or None when the head
+        gives them (``phase_logits="state"``): ``phase_lr_scale`` times the stored vector, with
+        ``"tied"`` z[m, l] = s (c[l] + b[m, l]).
+
+        :return: Shape (M * C,), differentiable, or None.
+        """
+        if self.phase_logits is None:
+            return None
+        vector = self.phase_logits
+        if self.phase_shared_logits is not None:
+            vector = vector + self.phase_shared_logits.repeat(self.n_elements)
+        return vector * self.phase_lr_scale if self.phase_lr_scale != 1.0 else vector
 
 
 __all__ = [

@@ -401,10 +401,11 @@ class RunSpec:
     :param head_gain: orthogonal-initialisation gain of the output head (``FedPolicy(head_gain=...)``)
     :param phase_logits: ``"state"`` (the paper's network: the phase logits are head outputs),
         ``"constant"`` (one learned phase vector, ``FedPolicy(phase_logits=...)``) or ``"tied"`` (the
-        vector as a row shared by the elements plus their offsets); native methods only
+        vector as a row shared by the elements plus their offsets); every method (the local
+        learners' :class:`~sb3_fed.common.hybrid_policy.HybridActorCriticPolicy` has the same option)
     :param phase_lr_scale: the phase vector's step size as a multiple of ``learning_rate``
-        (``FedPolicy(phase_lr_scale=...)``), in (0, 1e4]; 1 unless ``phase_logits`` is ``"constant"``
-        or ``"tied"``
+        (``FedPolicy(phase_lr_scale=...)``, or the learner's ``learning_rate``), in (0, 1e4]; 1
+        unless ``phase_logits`` is ``"constant"`` or ``"tied"``
     :param element_lr_scale: with ``phase_logits="tied"``, the element offsets' step size as a
         multiple of the phase vector's (``FedPolicy(element_lr_scale=...)``, beyond the paper), in
         (0, 1]; 1 otherwise
@@ -511,8 +512,6 @@ class RunSpec:
         "adam_betas",
         "adam_eps",
         "head_gain",
-        "phase_logits",
-        "phase_lr_scale",
         "element_lr_scale",
         "lr_floor",
     )

@@ -125,9 +125,9 @@ KEYS: dict[str, Key] = {
     "adam_beta2": Key(NATIVE, 0.0, 1.0, high_open=True, doc="Adam's beta2"),
     "adam_eps": Key(NATIVE, 0.0, 1.0, low_open=True, doc="Adam's eps"),
     "head_gain": Key(NATIVE, 0.0, 100.0, low_open=True, doc="initial gain of the output head"),
-    "phase_logits": Key(NATIVE, choices=PHASE_LOGITS, doc="phase logits from the head or one vector"),
+    "phase_logits": Key("any", choices=PHASE_LOGITS, doc="phase logits from the head or one vector"),
     "phase_lr_scale": Key(
-        NATIVE, 0.0, 1e4, low_open=True, doc="step size of the phase vector, x learning_rate"
+        "any", 0.0, 1e4, low_open=True, doc="step size of the phase vector, x learning_rate"
     ),
     "element_lr_scale": Key(
         NATIVE,
@@ -162,6 +162,8 @@ KEYS: dict[str, Key] = {
 }
 
 
+#: the keys of the policy that the local learners' policy takes too (RunSpec fields for every method)
+POLICY_KEYS = ("phase_logits", "phase_lr_scale")
 #: the keys that configure the env, not the learner
 ENV_KEYS = ("flight", "observation", "offset_scale", "los", "handover")
 
@@ -297,7 +299,8 @@ def spec_settings(entry: Mapping[str, Any], method: str, budget: str | Budget = 
     go into ``env_kwargs``, on top of the budget's. Local learners: ``learning_rate``,
     ``gamma`` and the learner keys go into ``local_learner_kwargs``, built on the budget's
     (:meth:`~sb3_fed.experiments.grid.Budget.learner_kwargs`); ``learning_rate`` and ``gamma``
-    also set the RunSpec's own fields.
+    also set the RunSpec's own fields, and the policy keys (:data:`POLICY_KEYS`) are RunSpec
+    fields as for the native methods.
 
     :param entry: a validated entry (:func:`check_settings`)
     :param method: its method
@@ -311,6 +314,8 @@ def spec_settings(entry: Mapping[str, Any], method: str, budget: str | Budget = 
         out["env_kwargs"] = {**budget.env_kwargs, **env}
     learner = _learner(method)
     if learner is not None:
+        # the policy's, as for the native methods (HybridActorCriticPolicy has the same option)
+        out.update({key: values.pop(key) for key in POLICY_KEYS if key in values})
         gamma = values.pop("gamma", 0.99)
         kwargs = budget.learner_kwargs(learner, gamma)
         kwargs.update(values)

@@ -109,7 +109,7 @@ class StudyConfig:
     :param phase_logits: ``"state"`` (the paper's network), ``"constant"`` (one learned phase
         vector, ``FedPolicy(phase_logits=...)``) or ``"tied"`` (that vector as a row shared by the
         elements plus their offsets); with a vector its step-size multiple ``phase_lr_scale`` is
-        searched; native methods only
+        searched; every method (the local learners' policy has the same option)
     :param lr_floor: every trial's step sizes decay linearly to ``lr_floor`` times their start over
         the run (:attr:`~sb3_fed.experiments.grid.RunSpec.lr_floor`), in (0, 1]; 1 (default):
         constant. A fixed setting of the study, not searched; native methods only
@@ -166,7 +166,7 @@ class StudyConfig:
         check_choice("phase_logits", self.phase_logits, PHASE_LOGITS, "sources")
         set_(self, "lr_floor", check_float("lr_floor", self.lr_floor, 0.0, 1.0, low_open=True))
         # the runs' own rule (the range, tied logits only), as a native run checks it; the local
-        # learners refuse phase_logits below
+        # learners refuse element_lr_scale below (their policy has no separate offsets' step)
         spec = RunSpec.from_budget(
             "fedpg-ap", self.budget, phase_logits=self.phase_logits, element_lr_scale=self.element_lr_scale
         )
@@ -175,13 +175,13 @@ class StudyConfig:
             if (
                 self.head not in (None, "sigmoid")
                 or self.credit not in (None, "joint")
-                or self.phase_logits != "state"
+                or self.element_lr_scale != 1.0
                 or self.lr_floor != 1.0
             ):
                 raise ValueError(
-                    f"head, credit, phase_logits and lr_floor apply to the native methods only, not "
+                    f"head, credit, element_lr_scale and lr_floor apply to the native methods only, not "
                     f"{self.method!r} (got head={self.head!r}, credit={self.credit!r}, "
-                    f"phase_logits={self.phase_logits!r}, lr_floor={self.lr_floor!r})"
+                    f"element_lr_scale={self.element_lr_scale!r}, lr_floor={self.lr_floor!r})"
                 )
             set_(self, "head", None)
             set_(self, "credit", None)
@@ -252,8 +252,8 @@ def sample_params(trial: Any, config: StudyConfig) -> dict[str, Any]:
     Native methods: the master's step size, the nodes' (tied or separate; FedPG methods), gamma,
     the importance-weight truncation, Adam's beta1, beta2 and eps, the head's initial gain, and
     with a phase vector (``phase_logits="constant"`` or ``"tied"``) its step-size multiple.
-    Local learners (PPO / A2C): their step size, gamma, entropy coefficient, GAE lambda and (PPO)
-    clip range. The names are the hyperparameter file's keys (:data:`~sb3_fed.experiments.hparams.KEYS`),
+    Local learners (PPO / A2C): their step size, gamma, entropy coefficient, GAE lambda, (PPO)
+    clip range and with a phase vector its step-size multiple. The names are the hyperparameter file's keys (:data:`~sb3_fed.experiments.hparams.KEYS`),
     except ``lr_mode`` and ``iw_clip_off``.
 
     :param trial: an Optuna trial (``suggest_*``)
@@ -267,6 +267,8 @@ def sample_params(trial: Any, config: StudyConfig) -> dict[str, Any]:
         trial.suggest_categorical("gae_lambda", [0.9, 0.95, 0.98, 1.0])
         if METHODS[config.method][1]["local_learner"] == "PPO":
             trial.suggest_categorical("clip_range", [0.1, 0.2, 0.3])
+        if config.phase_logits in PHASE_VECTORS:
+            trial.suggest_float("phase_lr_scale", *_PHASE_LR_SCALE, log=True)
         return dict(trial.params)
     trial.suggest_float("learning_rate", *_STEP_SIZE, log=True)
     if config.method != "svrpg":  # SVRPG's nodes have one step size

@@ -30,6 +30,9 @@ from torch import nn
 
 from sb3_fed.common.step_sizes import LR_SCALE
 from sb3_fed.distributions import (
+    PHASE_LOGITS,
+    PHASE_PARAMETERS,
+    PHASE_VECTORS,
     HybridDistribution,
     check_hybrid_action_space,
     hybrid_to_env,
@@ -38,13 +41,6 @@ from sb3_fed.distributions import (
 
 #: the paper's hidden layers (Sec. V.A), FedPolicy's default ``net_arch`` (also for ``net_arch=None``)
 DEFAULT_NET_ARCH = (1024, 512, 256)
-#: where the RIS phase logits come from: ``"state"`` (the head, the paper), ``"constant"`` (one
-#: learned vector) or ``"tied"`` (one learned vector: a row shared by the elements plus their own offsets)
-PHASE_LOGITS = ("state", "constant", "tied")
-#: the phase-logit sources that are learned vectors, not head outputs
-PHASE_VECTORS = ("constant", "tied")
-#: the parameters of a learned phase vector (the offsets, then the shared row of ``"tied"``)
-PHASE_PARAMETERS = ("phase_logits", "phase_shared_logits")
 
 
 class HybridActionBatch(list):

@@ -24,6 +24,7 @@ from sb3_fed.common import BoxHybridDistribution, HybridActorCriticPolicy, Hybri
 from sb3_fed.distributions import HybridDistribution
 
 N_USERS, M, C = 5, 16, 8
+# passed as copies: A2C writes its RMSprop into the policy_kwargs it is given
 POLICY_KWARGS = {"phase_levels": C, "net_arch": [32, 32]}
 
 
@@ -203,7 +204,9 @@ def test_ortho_init_matches_sb3_gains(env):
     ids=["PPO", "A2C"],
 )
 def test_stock_algorithm_learns_with_the_policy(env, algo, kwargs):
-    model = algo(HybridActorCriticPolicy, env, policy_kwargs=POLICY_KWARGS, seed=0, device="cpu", **kwargs)
+    model = algo(
+        HybridActorCriticPolicy, env, policy_kwargs=dict(POLICY_KWARGS), seed=0, device="cpu", **kwargs
+    )
     before = [param.detach().clone() for param in model.policy.parameters()]
     model.learn(2 * kwargs["n_steps"])
     stored = model.rollout_buffer.actions.reshape(-1, 2 + M)
@@ -221,7 +224,7 @@ def test_rollout_log_probs_match_evaluate_actions(env):
         env,
         n_steps=16,
         batch_size=16,
-        policy_kwargs=POLICY_KWARGS,
+        policy_kwargs=dict(POLICY_KWARGS),
         seed=0,
         device="cpu",
     )
@@ -243,7 +246,7 @@ def test_trpo_runs_with_the_product_kl(env):
         env,
         n_steps=32,
         batch_size=32,
-        policy_kwargs=POLICY_KWARGS,
+        policy_kwargs=dict(POLICY_KWARGS),
         seed=0,
         device="cpu",
     )
@@ -307,6 +310,98 @@ def test_save_load_round_trip_gives_equal_predictions(env, tmp_path):
     )
 
 
+# --- a learned phase vector (phase_logits="constant" / "tied") ---------------------------------
+
+
+@pytest.mark.parametrize("source", ["constant", "tied"])
+def test_a_phase_vector_gives_every_state_the_same_phases(env, source):
+    th.manual_seed(0)
+    policy = HybridActorCriticPolicy(
+        env.observation_space, env.action_space, constant_lr, **POLICY_KWARGS, phase_logits=source
+    )
+    assert policy.action_net.out_features == 2 * 2  # the head gives the Betas only
+    assert policy.phase_logits.shape == (M * C,)
+    assert (policy.phase_shared_logits is not None) == (source == "tied")
+    with th.no_grad():
+        policy.phase_logits.normal_(0.0, 1.0)
+        if source == "tied":
+            policy.phase_shared_logits.normal_(0.0, 1.0)
+    obs = observations(env, 6)
+    dist = policy.get_distribution(obs)
+    log_probs = dist.ris_dist.log_probs
+    expected = policy.phase_vector_logits().reshape(M, C).log_softmax(-1)
+    for row in log_probs:  # the same phase distribution in every state, from the vector
+        th.testing.assert_close(row, expected, rtol=0, atol=1e-6)
+    if source == "tied":
+        th.testing.assert_close(
+            policy.phase_vector_logits().reshape(M, C),
+            policy.phase_logits.reshape(M, C) + policy.phase_shared_logits,
+        )
+    # the flight still reads the state
+    flight = dist.flight_dist.distribution.concentration1
+    assert not th.allclose(flight[0], flight[1])
+
+
+def test_the_phase_step_multiple_scales_adams_step_on_the_logits(env):
+    """z = s * stored vector: one Adam step moves z about s times as far as s = 1 does."""
+    moves = {}
+    for scale in (1.0, 40.0):
+        th.manual_seed(0)
+        policy = HybridActorCriticPolicy(
+            env.observation_space,
+            env.action_space,
+            constant_lr,
+            **POLICY_KWARGS,
+            phase_logits="tied",
+            phase_lr_scale=scale,
+        )
+        obs = observations(env, 8)
+        actions = th.as_tensor(to_box(random_index_actions(8)))
+        before = policy.phase_vector_logits().detach().clone()
+        policy.optimizer.zero_grad()
+        _, log_prob, _ = policy.evaluate_actions(obs, actions)
+        (-log_prob.mean()).backward()
+        policy.optimizer.step()
+        moves[scale] = policy.phase_vector_logits().detach() - before
+    assert moves[1.0].abs().max() > 0
+    # Adam's first step is lr g / (|g| + eps) per stored entry, about lr sign(g): z moves s times as
+    # far, up to SB3's eps of 1e-5 beside gradients of about 1e-3 (1 % of the largest move)
+    largest = moves[40.0].abs().max()
+    assert th.isclose(largest, th.tensor(40.0 * 2 * 3e-4), rtol=0.02)  # row and offset, each lr
+    assert (moves[40.0] - 40.0 * moves[1.0]).abs().max() <= 0.02 * largest
+
+
+def test_a_phase_vector_learns_with_ppo_and_round_trips(env, tmp_path):
+    kwargs = {**POLICY_KWARGS, "phase_logits": "tied", "phase_lr_scale": 30.0}
+    model = PPO(
+        HybridActorCriticPolicy, env, n_steps=16, batch_size=16, policy_kwargs=kwargs, seed=0, device="cpu"
+    )
+    model.learn(32)
+    assert model.policy.phase_shared_logits.abs().max() > 0  # PPO moved the vector
+    model.save(tmp_path / "model")
+    loaded = PPO.load(tmp_path / "model", env=make_env(), device="cpu")
+    assert (loaded.policy.phase_logits_source, loaded.policy.phase_lr_scale) == ("tied", 30.0)
+    obs = observations(env, 8).numpy()
+    np.testing.assert_array_equal(
+        loaded.predict(obs, deterministic=True)[0], model.predict(obs, deterministic=True)[0]
+    )
+
+
+def test_the_state_logits_build_the_same_policy_as_before(env):
+    """The default builds the head as before the option, drawing the same initial weights."""
+    th.manual_seed(0)
+    default = HybridActorCriticPolicy(env.observation_space, env.action_space, constant_lr, **POLICY_KWARGS)
+    th.manual_seed(0)
+    state = HybridActorCriticPolicy(
+        env.observation_space, env.action_space, constant_lr, **POLICY_KWARGS, phase_logits="state"
+    )
+    assert default.phase_logits is None and [n for n, _ in default.named_parameters()] == [
+        n for n, _ in state.named_parameters()
+    ]
+    for a, b in zip(default.parameters(), state.parameters(), strict=True):
+        assert th.equal(a, b)
+
+
 # --- bad arguments ------------------------------------------------------------------------------
 
 
@@ -321,6 +416,9 @@ def test_save_load_round_trip_gives_equal_predictions(env, tmp_path):
         ({"flight_dim": 2 + M}, "action_space must be .* at least"),
         ({"use_sde": True}, "use_sde"),
         ({"output_activation": "relu"}, "output_activation"),
+        ({"phase_logits": "per_user"}, "phase_logits must be one of"),
+        ({"phase_lr_scale": 0.0}, "phase_lr_scale must be a finite number > 0"),
+        ({"phase_lr_scale": 10.0}, "phase_lr_scale=10.0 needs phase_logits in"),
     ],
 )
 def test_bad_kwargs_raise(env, kwargs, match):

@@ -128,7 +128,7 @@ def _write(tmp_path, text):
             "phase_lr_scale must be a number in (0, 10000]",
         ),
         (
-            "SAGIN-Hotspot-v0:\n  ppo-local:\n    phase_logits: constant\n",
+            "SAGIN-Hotspot-v0:\n  ppo-local:\n    element_lr_scale: 0.5\n",
             "applies to the native methods only",
         ),
         ("CartPole-v1:\n  fedpg-ap:\n    gamma: 0.9\n", "unknown env key 'CartPole-v1'"),

@@ -368,9 +368,32 @@ def test_a_study_begun_before_the_options_resumes_at_their_defaults(tmp_path):
 
 
 def test_options_of_the_native_network_are_refused_for_local_learners():
-    with pytest.raises(ValueError, match="phase_logits and lr_floor apply to the native methods only"):
-        _config(method="ppo-local", head=None, credit=None, phase_logits="constant")
+    for option in ({"lr_floor": 0.1}, {"phase_logits": "tied", "element_lr_scale": 0.1}):
+        with pytest.raises(
+            ValueError, match="element_lr_scale and lr_floor apply to the native methods only"
+        ):
+            _config(method="ppo-local", head=None, credit=None, **option)
     assert _config(method="ppo-local", head=None, credit=None, flight="cartesian").flight == "cartesian"
+
+
+@pytest.mark.parametrize("method", ["ppo-local", "a2c-local"])
+def test_a_local_learner_study_of_the_tied_vector_searches_its_step(tmp_path, method):
+    """The learners' policy has the phase vector too: a study names it and samples its step multiple."""
+    config = _config(method=method, head=None, credit=None, phase_logits="tied")
+    assert config.name == f"{method}-tied-test"
+    params = draw_params(load_study(config, tmp_path).ask(), config)
+    assert 10 <= params["phase_lr_scale"] <= 3000
+    spec = trial_spec(config, params, "x", 100)
+    assert (spec.phase_logits, spec.phase_lr_scale) == ("tied", params["phase_lr_scale"])
+    assert "phase_logits" not in spec.local_learner_kwargs
+    assert file_settings(params, config)["phase_logits"] == "tied"
+    from sb3_fed.experiments.models import build_model
+
+    learner = build_model(spec)._local_learners.learners[0]
+    assert (learner.policy.phase_logits_source, learner.policy.phase_lr_scale) == (
+        "tied",
+        spec.phase_lr_scale,
+    )
 
 
 def test_a_given_baseline_file_is_tried_first_and_must_match_the_study(tmp_path):

@@ -643,6 +643,25 @@ def test_sagin_ppo_local_end_to_end(sagin_federation, tmp_path):
     assert loaded.num_timesteps == 300
 
 
+def test_sagin_learners_with_a_tied_phase_vector_federate_it_in_the_head(sagin_federation):
+    """policy_kwargs phase_logits='tied' reaches every PPO learner; the vector is part of the head, so
+    after a round every node's vector is the global one, moved by the aggregated pseudo-gradients."""
+    kwargs = dict(policy_kwargs=dict(net_arch=[32, 32], phase_logits="tied", phase_lr_scale=20.0))
+    model = _sagin_fedpg(
+        sagin_federation, local_learner_kwargs=dict(n_steps=20, batch_size=20, n_epochs=1), **kwargs
+    )
+    lmap = model._local_learners.layer_map
+    assert lmap.groups[-1] == ["phase_logits", "phase_shared_logits", "action_net.weight", "action_net.bias"]
+    learners = model._local_learners.learners
+    assert all(learner.policy.phase_lr_scale == 20.0 for learner in learners)
+    assert model.policy.action_net.out_features == 4  # the Betas only
+    model.learn(total_timesteps=2 * 5 * 20)
+    shared = model.policy.phase_shared_logits.detach()
+    assert shared.abs().max() > 0
+    for n in range(5):
+        assert th.equal(model.get_node_policy(n).phase_shared_logits.detach(), shared)
+
+
 def test_sagin_learners_step_batched_copies_of_their_node(sagin_federation, tmp_path):
     """local_learner_n_envs=4 on a federation: each learner steps VecMonitor(BatchedVecEnv) of 4
     natively batched copies of its own hotspot; n_steps = T makes a rollout one episode per copy;
