@@ -271,7 +271,8 @@ class HybridActorCriticPolicy(ActorCriticPolicy):
         is a reparametrisation: the stored vector is z / ``phase_lr_scale``. Adam and RMSprop
         (PPO's and A2C's optimizers) take steps that do not depend on the gradient's scale (up to
         their ``eps``), so z moves ``phase_lr_scale`` times as far per step, as FedPolicy's own
-        parameter group does; with plain SGD it would be the square. Must be finite and > 0; other than 1 only with a vector.
+        parameter group does; with plain SGD it would be the square. Must be finite and > 0;
+        other than 1 only with a vector.
     """
 
     action_dist: BoxHybridDistribution
