@@ -8,8 +8,7 @@ The names below are imported on first use (PEP 562), for start-up time: ``sagin-
 and ``import sb3_fed.experiments.grid`` then do not import torch.
 """
 
-import importlib
-from typing import Any
+from sb3_fed.lazy_exports import lazy_exports
 
 __version__ = "0.1.0"
 
@@ -32,13 +31,4 @@ _EXPORTS = {
 __all__ = sorted([*_EXPORTS, "__version__"])
 
 
-def __getattr__(name: str) -> Any:
-    if name not in _EXPORTS:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = getattr(importlib.import_module(_EXPORTS[name]), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted([*globals(), *_EXPORTS])
+__getattr__, __dir__ = lazy_exports(globals(), _EXPORTS)

@@ -4,8 +4,7 @@ The policy names are imported on first use (PEP 562), for start-up time: the lig
 ``checks``, ``constants`` and ``federation`` then import no torch.
 """
 
-import importlib
-from typing import Any
+from sb3_fed.lazy_exports import lazy_exports
 
 _EXPORTS = {
     "BoxHybridDistribution": "sb3_fed.common.hybrid_policy",
@@ -17,13 +16,4 @@ _EXPORTS = {
 __all__ = sorted(_EXPORTS)
 
 
-def __getattr__(name: str) -> Any:
-    if name not in _EXPORTS:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = getattr(importlib.import_module(_EXPORTS[name]), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted([*globals(), *_EXPORTS])
+__getattr__, __dir__ = lazy_exports(globals(), _EXPORTS)

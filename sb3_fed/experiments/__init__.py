@@ -25,41 +25,31 @@ not import torch through the runner.
 
 from __future__ import annotations
 
-import importlib
-from typing import Any
+from sb3_fed.lazy_exports import lazy_exports
 
 #: public name -> the module that defines it
 _EXPORTS = {
-    "BUDGETS": "grid",
-    "CONFIG_VERSION": "grid",
-    "EXPERIMENTS": "grid",
-    "METHODS": "grid",
-    "Budget": "grid",
-    "Experiment": "grid",
-    "RunSpec": "grid",
-    "get_budget": "grid",
-    "get_experiment": "grid",
-    "ResultsMismatchError": "results",
-    "RunFailedError": "results",
-    "RunResult": "results",
-    "load_runs": "results",
-    "make_model": "models",
-    "read_metrics": "results",
-    "run_one": "training",
-    "run_all": "runner",
-    "run_experiment": "runner",
+    "BUDGETS": "sb3_fed.experiments.grid",
+    "CONFIG_VERSION": "sb3_fed.experiments.grid",
+    "EXPERIMENTS": "sb3_fed.experiments.grid",
+    "METHODS": "sb3_fed.experiments.grid",
+    "Budget": "sb3_fed.experiments.grid",
+    "Experiment": "sb3_fed.experiments.grid",
+    "RunSpec": "sb3_fed.experiments.grid",
+    "get_budget": "sb3_fed.experiments.grid",
+    "get_experiment": "sb3_fed.experiments.grid",
+    "ResultsMismatchError": "sb3_fed.experiments.results",
+    "RunFailedError": "sb3_fed.experiments.results",
+    "RunResult": "sb3_fed.experiments.results",
+    "load_runs": "sb3_fed.experiments.results",
+    "make_model": "sb3_fed.experiments.models",
+    "read_metrics": "sb3_fed.experiments.results",
+    "run_one": "sb3_fed.experiments.training",
+    "run_all": "sb3_fed.experiments.runner",
+    "run_experiment": "sb3_fed.experiments.runner",
 }
 
 __all__ = sorted(_EXPORTS)
 
 
-def __getattr__(name: str) -> Any:
-    if name not in _EXPORTS:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = getattr(importlib.import_module(f"{__name__}.{_EXPORTS[name]}"), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted([*globals(), *_EXPORTS])
+__getattr__, __dir__ = lazy_exports(globals(), _EXPORTS)

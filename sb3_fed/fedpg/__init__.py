@@ -5,8 +5,7 @@ The names below are imported on first use (PEP 562): importing a submodule such 
 modules that import the policies (``sb3_fed.local_learners``), which would be a cycle.
 """
 
-import importlib
-from typing import Any
+from sb3_fed.lazy_exports import lazy_exports
 
 _EXPORTS = {
     "PAPER_TRACE_BUDGET": "sb3_fed.fedpg.base",
@@ -21,13 +20,4 @@ _EXPORTS = {
 __all__ = sorted(_EXPORTS)
 
 
-def __getattr__(name: str) -> Any:
-    if name not in _EXPORTS:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = getattr(importlib.import_module(_EXPORTS[name]), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted([*globals(), *_EXPORTS])
+__getattr__, __dir__ = lazy_exports(globals(), _EXPORTS)
