@@ -39,6 +39,40 @@ PHASE_VECTORS = ("constant", "tied")
 #: the parameters of a learned phase vector (the offsets, then the shared row of ``"tied"``)
 PHASE_PARAMETERS = ("phase_logits", "phase_shared_logits")
 
+
+def check_phase_logits(phase_logits: str, phase_lr_scale: float) -> None:
+    """Raise a ``ValueError`` unless ``phase_logits`` is a source of :data:`PHASE_LOGITS` and
+    ``phase_lr_scale`` a finite number > 0 that is 1 unless the source is a learned vector.
+
+    :param phase_logits: where the phase logits come from
+    :param phase_lr_scale: the phase vector's step size as a multiple of the policy's
+    """
+    if phase_logits not in PHASE_LOGITS:
+        raise ValueError(f"phase_logits must be one of {PHASE_LOGITS}, got {phase_logits!r}")
+    if (
+        isinstance(phase_lr_scale, bool)
+        or not isinstance(phase_lr_scale, int | float)
+        or not 0 < phase_lr_scale < np.inf
+    ):
+        raise ValueError(f"phase_lr_scale must be a finite number > 0, got {phase_lr_scale!r}")
+    if phase_lr_scale != 1 and phase_logits not in PHASE_VECTORS:
+        raise ValueError(
+            f"phase_lr_scale={phase_lr_scale!r} needs phase_logits in {PHASE_VECTORS} (the state-dependent "
+            "phase logits share the head's step size)"
+        )
+
+
+def tied_phase_logits(offsets: th.Tensor, shared: th.Tensor | None, n_elements: int) -> th.Tensor:
+    """The phase vector z[m, l] = c[l] + b[m, l] of ``phase_logits="tied"`` (just b without c).
+
+    :param offsets: each element's offsets b, shape (M * C,), element by element
+    :param shared: the row c shared by the elements, shape (C,), or None (``"constant"``)
+    :param n_elements: M
+    :return: z, shape (M * C,)
+    """
+    return offsets if shared is None else offsets + shared.repeat(n_elements)
+
+
 SelfBetaDistribution = TypeVar("SelfBetaDistribution", bound="BetaDistribution")
 SelfBatchedCategoricalDistribution = TypeVar(
     "SelfBatchedCategoricalDistribution", bound="BatchedCategoricalDistribution"

@@ -48,7 +48,7 @@ from torch import nn
 from torch.distributions import Beta, kl_divergence, register_kl
 from torch.distributions import Distribution as TorchDistribution
 
-from sb3_fed.distributions import PHASE_LOGITS, PHASE_VECTORS, HybridDistribution
+from sb3_fed.distributions import PHASE_VECTORS, HybridDistribution, check_phase_logits, tied_phase_logits
 
 SelfBoxHybridDistribution = TypeVar("SelfBoxHybridDistribution", bound="BoxHybridDistribution")
 
@@ -311,18 +311,9 @@ class HybridActorCriticPolicy(ActorCriticPolicy):
         self.flight_dim = _check_int("flight_dim", flight_dim, 1)
         self.n_elements = check_flat_hybrid_action_space(action_space, self.flight_dim)
         self.output_activation = output_activation
-        if phase_logits not in PHASE_LOGITS:
-            raise ValueError(f"phase_logits must be one of {PHASE_LOGITS}, got {phase_logits!r}")
+        check_phase_logits(phase_logits, phase_lr_scale)
         self.phase_logits_source = phase_logits
-        scale = float(phase_lr_scale)
-        if not (np.isfinite(scale) and scale > 0):
-            raise ValueError(f"phase_lr_scale must be a finite number > 0, got {phase_lr_scale!r}")
-        if scale != 1.0 and phase_logits not in PHASE_VECTORS:
-            raise ValueError(
-                f"phase_lr_scale={phase_lr_scale!r} needs phase_logits in {PHASE_VECTORS} (the state-dependent "
-                f"logits take the policy's step), got phase_logits={phase_logits!r}"
-            )
-        self.phase_lr_scale = scale
+        self.phase_lr_scale = float(phase_lr_scale)
         super().__init__(
             observation_space,
             action_space,
@@ -411,9 +402,7 @@ class HybridActorCriticPolicy(ActorCriticPolicy):
         """
         if self.phase_logits is None:
             return None
-        vector = self.phase_logits
-        if self.phase_shared_logits is not None:
-            vector = vector + self.phase_shared_logits.repeat(self.n_elements)
+        vector = tied_phase_logits(self.phase_logits, self.phase_shared_logits, self.n_elements)
         return vector * self.phase_lr_scale if self.phase_lr_scale != 1.0 else vector
 
 

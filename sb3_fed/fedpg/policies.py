@@ -35,8 +35,10 @@ from sb3_fed.distributions import (
     PHASE_VECTORS,
     HybridDistribution,
     check_hybrid_action_space,
+    check_phase_logits,
     hybrid_to_env,
     make_fed_distribution,
+    tied_phase_logits,
 )
 
 #: the paper's hidden layers (Sec. V.A), FedPolicy's default ``net_arch`` (also for ``net_arch=None``)
@@ -190,19 +192,7 @@ class FedPolicy(BasePolicy):
         optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
         optimizer_kwargs: dict[str, Any] | None = None,
     ):
-        if phase_logits not in PHASE_LOGITS:
-            raise ValueError(f"phase_logits must be one of {PHASE_LOGITS}, got {phase_logits!r}")
-        if (
-            isinstance(phase_lr_scale, bool)
-            or not isinstance(phase_lr_scale, int | float)
-            or not 0 < phase_lr_scale < np.inf
-        ):
-            raise ValueError(f"phase_lr_scale must be a finite number > 0, got {phase_lr_scale!r}")
-        if phase_lr_scale != 1 and phase_logits not in PHASE_VECTORS:
-            raise ValueError(
-                f"phase_lr_scale={phase_lr_scale!r} needs phase_logits in {PHASE_VECTORS} (the state-dependent "
-                "phase logits share the head's step size)"
-            )
+        check_phase_logits(phase_logits, phase_lr_scale)
         if (
             isinstance(element_lr_scale, bool)
             or not isinstance(element_lr_scale, int | float)
@@ -365,9 +355,9 @@ class FedPolicy(BasePolicy):
 
         :return: Shape (M * C,), differentiable, or None.
         """
-        if self.phase_logits is None or self.phase_shared_logits is None:
-            return self.phase_logits
-        return self.phase_logits + self.phase_shared_logits.repeat(self.action_dist.n_elements)
+        if self.phase_logits is None:
+            return None
+        return tied_phase_logits(self.phase_logits, self.phase_shared_logits, self.action_dist.n_elements)
 
     def _get_action_dist_from_latent(self, latent_pi: th.Tensor) -> Distribution:
         """
