@@ -317,21 +317,12 @@ def baseline_params(
             config.method, config.budget, **hp.spec_settings(entry, config.method, config.budget)
         )
         head = next(key for key, value in hp.HEADS.items() if value == spec.output_activation)
-        env = (
-            spec.env_kwargs.get("flight", "polar"),
-            spec.env_kwargs.get("observation", "paper"),
-            spec.env_kwargs.get("offset_scale"),
-            spec.env_kwargs.get("los", "ones"),
-            spec.env_kwargs.get("handover", "paper"),
-        )
+        env = tuple(spec.env_kwargs.get(key, _LATER_STUDY_FIELDS[key]) for key in hp.ENV_KEYS)
+        study_env = tuple(getattr(config, key) for key in hp.ENV_KEYS)
         if (head, spec.credit, *env, spec.phase_logits, spec.element_lr_scale, spec.lr_floor) != (
             config.head,
             config.credit,
-            config.flight,
-            config.observation,
-            config.offset_scale,
-            config.los,
-            config.handover,
+            *study_env,
             config.phase_logits,
             config.element_lr_scale,
             config.lr_floor,
@@ -389,16 +380,9 @@ def file_settings(params: Mapping[str, Any], config: StudyConfig) -> dict[str, A
         values["element_lr_scale"] = config.element_lr_scale
     if config.lr_floor != 1.0:
         values["lr_floor"] = config.lr_floor
-    if config.flight != "polar":
-        values["flight"] = config.flight
-    if config.observation != "paper":
-        values["observation"] = config.observation
-    if config.offset_scale is not None:
-        values["offset_scale"] = config.offset_scale
-    if config.los != "ones":
-        values["los"] = config.los
-    if config.handover != "paper":
-        values["handover"] = config.handover
+    for key in hp.ENV_KEYS:  # the env's options where the study leaves the paper's
+        if getattr(config, key) != _LATER_STUDY_FIELDS[key]:
+            values[key] = getattr(config, key)
     return hp.check_settings("<trial>", hp.env_key(config.budget), config.method, values)
 
 
@@ -869,7 +853,8 @@ def run_study(
     return finish_study(config, study, study_dir, into)
 
 
-#: StudyConfig fields added after the first studies, at the value those studies ran with
+#: StudyConfig fields added after the first studies, at the value those studies ran with (the
+#: paper's); the env's (:data:`~sb3_fed.experiments.hparams.ENV_KEYS`) are all here
 _LATER_STUDY_FIELDS = {
     "flight": "polar",
     "observation": "paper",
