@@ -8,10 +8,11 @@ The runs copied from the training comparison (e.g. initial_partition's e0-1 and 
 
     python results/paper-beyond-offset/analysis/validate_runs.py initial_partition
     python results/paper-beyond-offset/analysis/validate_runs.py thresholds --threshold-mode relative
+    python results/paper-beyond-offset/analysis/validate_runs.py local_learners
 
 Output: `RESULTS/analysis/validate-EXPERIMENT[-relative].csv` (`--results`, default this folder) (one row per run, mode and node; resumable:
 runs already in it are skipped), then per group the mean over seeds with its 95 % bootstrap interval
-and each group's difference to the experiment's (2.5, 3.0) / e0 = 1 group; the same for the final
+and each group's difference to the experiment's (2.5, 3.0) / e0 = 1 / GPOMDP group; the same for the final
 training reward (`training`, the sampled policy's total reward over the last 10,000 traces).
 """
 
@@ -35,7 +36,7 @@ from sb3_fed.experiments.validation import validate_model_modes
 
 HERE = Path(__file__).resolve().parents[1]
 HEADER = ["group", "run_id", "seed", "mode", "node", "mean_rate_kbps"]
-REFERENCE_GROUP = {"initial_partition": "e0-1", "thresholds": "t2.5-3.0"}
+REFERENCE_GROUP = {"initial_partition": "e0-1", "thresholds": "t2.5-3.0", "local_learners": "fedpg-ap"}
 
 
 def _read(path: Path) -> list[dict[str, str]]:
