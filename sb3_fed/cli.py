@@ -878,7 +878,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     tune.add_argument("--out", default="tuning", help="tuning folder (default tuning)")
     tune.add_argument("--storage", help="Optuna storage URL (default sqlite:///OUT/STUDY/study.db)")
-    tune.add_argument("--into", help="hyperparameter file to merge the best settings into")
+    tune.add_argument(
+        "--into",
+        help="hyperparameter file to merge the best settings into (default: OUT/tuned-HEAD-CREDIT.yml, "
+        "OUT/tuned-local.yml for the local learners; a study with --los or --handover adds them to the name)",
+    )
     tune.add_argument("--workers", type=positive_int, default=1, help="trials at once (processes, default 1)")
     tune.add_argument(
         "--backend", choices=("local", "ray"), default="local", help="local (Optuna) or ray (Tune + ASHA)"

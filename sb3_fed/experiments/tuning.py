@@ -221,6 +221,19 @@ class StudyConfig:
         return "-".join(str(p) for p in [*parts, get_budget(self.budget).name])
 
     @property
+    def merge_file(self) -> str:
+        """The default hyperparameter file the best settings are merged into:
+        ``tuned-HEAD-CREDIT[-upa][-elevation].yml`` (``tuned-local...`` for the local learners).
+
+        The file is keyed by method, so a later study of a method replaces its entry. A study of
+        another scene (``los``, ``handover``) has another optimum: it gets a file of its own
+        instead of replacing the paper scene's entry.
+        """
+        parts = ["tuned", *([self.head, self.credit] if self.head else ["local"])]
+        parts += [self.los] * (self.los != "ones") + [self.handover] * (self.handover != "paper")
+        return "-".join(str(p) for p in parts) + ".yml"
+
+    @property
     def points(self) -> int:
         """Periodic validations per run (Optuna's reporting steps per seed)."""
         return get_budget(self.budget).total_traces // self.eval_every
@@ -807,7 +820,7 @@ def run_study(
     :param storage: Optuna storage URL (default ``sqlite:///OUT/STUDY/study.db``)
     :param workers: processes running trials at once (``spawn``, one torch thread each)
     :param into: hyperparameter file the best settings are merged into (default
-        ``OUT/tuned-HEAD-CREDIT.yml``, ``OUT/tuned-local.yml`` for the local learners)
+        ``OUT/`` :attr:`StudyConfig.merge_file`)
     :param progress: print a line per finished trial
     :param baseline: a hyperparameter file whose entry a new study tries first (:func:`baseline_params`)
     :return: the study's summary (also ``OUT/STUDY/study.json``)
@@ -912,12 +925,7 @@ def finish_study(
         comments = {f"{env}.{config.method}": note}
         comments.update({f"{env}.{config.method}.{key}": f"trial {best.number}" for key in settings})
         _write_text(study_dir / BEST_FILE, hp.dump({env: {config.method: settings}}, comments))
-        target = (
-            Path(into)
-            if into
-            else study_dir.parent
-            / (f"tuned-{config.head}-{config.credit}.yml" if config.head else "tuned-local.yml")
-        )
+        target = Path(into) if into else study_dir.parent / config.merge_file
         merge_into(target, env, config.method, settings, note)
         summary["hparams_file"] = str(target)
     summary["written"] = time.strftime("%Y-%m-%d %H:%M:%S")

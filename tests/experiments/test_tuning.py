@@ -527,6 +527,23 @@ def test_a_study_of_the_planar_line_of_sight_names_it_and_carries_it(tmp_path):
         _check_study_file(study_dir, _config(n_trials=1, los="upa"))
 
 
+def test_a_study_of_another_scene_merges_into_a_file_of_its_own(tmp_path):
+    # the merged file is keyed by method: the planar-array optimum must not replace the paper
+    # scene's entry of the same method
+    assert _config().merge_file == "tuned-sigmoid-joint.yml"
+    assert _config(los="upa", handover="elevation").merge_file == "tuned-sigmoid-joint-upa-elevation.yml"
+    assert _config(handover="elevation").merge_file == "tuned-sigmoid-joint-elevation.yml"
+    assert _config(method="a2c-local", head=None, credit=None, los="upa").merge_file == "tuned-local-upa.yml"
+    paper_scene = tmp_path / "tuned-sigmoid-joint.yml"
+    paper_scene.write_text("SAGIN-Hotspot-v0@test:\n  fedpg-ap:\n    learning_rate: 0.001\n")
+    before = paper_scene.read_text()
+    summary = run_study(_config(n_trials=1, los="upa", handover="elevation"), tmp_path, progress=False)
+    assert paper_scene.read_text() == before
+    assert summary["hparams_file"] == str(tmp_path / "tuned-sigmoid-joint-upa-elevation.yml")
+    fields = hp.settings_for(hp.load(summary["hparams_file"]), "test")["fedpg-ap"]
+    assert (fields["env_kwargs"]["los"], fields["env_kwargs"]["handover"]) == ("upa", "elevation")
+
+
 @pytest.mark.parametrize(("field", "part"), [("lr_floor", "floor0.1"), ("element_lr_scale", "element0.1")])
 def test_a_fixed_step_setting_names_the_study_and_reaches_every_trial(tmp_path, field, part):
     # the decaying step (lr_floor) and the tied vector's slower offsets (element_lr_scale)
