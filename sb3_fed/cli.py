@@ -356,7 +356,16 @@ def _tune_config(args: argparse.Namespace) -> Any:
 
 
 def _cmd_tune(args: argparse.Namespace) -> int:
-    from sb3_fed.experiments.tuning import run_study, run_study_ray  # deferred: optuna, torch
+    from sb3_fed.experiments.tuning import StudyInUseError  # deferred: optuna, torch
+
+    try:
+        return _run_tune(args)
+    except StudyInUseError as error:
+        raise CliError(str(error)) from None
+
+
+def _run_tune(args: argparse.Namespace) -> int:
+    from sb3_fed.experiments.tuning import run_study, run_study_ray
 
     config = _tune_config(args)
     if args.backend == "ray":

@@ -44,7 +44,8 @@ import multiprocessing
 import os
 import time
 import zlib
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -736,6 +737,44 @@ def ask_trial(study: Any, study_dir: Path, timeout: float = -1) -> Any:
         return study.ask()
 
 
+#: the lock file, in the study's folder, that a command running the study holds (:func:`study_lock`)
+STUDY_LOCK_FILE = "study.lock"
+
+
+class StudyInUseError(RuntimeError):
+    """Another process runs this study: it holds the study folder's :data:`STUDY_LOCK_FILE`."""
+
+
+@contextmanager
+def study_lock(study_dir: Path) -> Iterator[None]:
+    """Hold the study folder's lock while this command runs the study; refuse a second command.
+
+    On start, :func:`recover_stale` reads every RUNNING trial as a killed process's. A second
+    command on a live study would therefore fail the first one's running trials and train them
+    again, and the first command's worker would then stop on ``tell`` (seen 2026-12-22, with two
+    one-worker commands on one study). The OS drops the lock when its process dies, so a killed
+    command never blocks the next one.
+
+    :param study_dir: the study's folder (where the lock file lives)
+    :raises StudyInUseError: another process holds the lock
+    """
+    from filelock import FileLock, Timeout
+
+    path = Path(study_dir) / STUDY_LOCK_FILE
+    lock = FileLock(path)
+    try:
+        lock.acquire(timeout=0)
+    except Timeout:
+        raise StudyInUseError(
+            f"the study in {study_dir} is being run by another process (it holds {path}): run one "
+            "`sagin-fed tune` command per study, with --workers N for more processes"
+        ) from None
+    try:
+        yield
+    finally:
+        lock.release()
+
+
 def _finished(study: Any) -> int:
     optuna = _import_optuna()
     states = (optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.PRUNED)
@@ -824,10 +863,25 @@ def run_study(
     :param progress: print a line per finished trial
     :param baseline: a hyperparameter file whose entry a new study tries first (:func:`baseline_params`)
     :return: the study's summary (also ``OUT/STUDY/study.json``)
+    :raises StudyInUseError: another process runs the study (:func:`study_lock`)
     """
     workers = check_positive_int("workers", workers)
     study_dir = Path(out) / config.name
     study_dir.mkdir(parents=True, exist_ok=True)
+    with study_lock(study_dir):
+        return _run_study_locked(config, study_dir, storage, workers, into, progress, baseline)
+
+
+def _run_study_locked(
+    config: StudyConfig,
+    study_dir: Path,
+    storage: str | None,
+    workers: int,
+    into: str | os.PathLike | None,
+    progress: bool,
+    baseline: str | os.PathLike | None,
+) -> dict[str, Any]:
+    """:func:`run_study`'s body, run while this process holds the study's lock."""
     _check_study_file(study_dir, config)
     study = load_study(config, study_dir, storage)
     first = baseline_params(config, baseline) if not study.get_trials(deepcopy=False) else None
@@ -1007,12 +1061,19 @@ def run_study_ray(
     :param out: the tuning folder
     :param address: the Ray cluster to join, None for a local Ray
     :return: the best trial's settings and value
+    :raises StudyInUseError: another process runs the study (:func:`study_lock`)
     """
+    study_dir = (Path(out) / config.name).resolve()
+    study_dir.mkdir(parents=True, exist_ok=True)
+    with study_lock(study_dir):
+        return _run_study_ray_locked(config, study_dir, address)
+
+
+def _run_study_ray_locked(config: StudyConfig, study_dir: Path, address: str | None) -> dict[str, Any]:
+    """:func:`run_study_ray`'s body, run while this process holds the study's lock."""
     from sb3_fed.distributed.ray_tune import ray_session
 
     optuna = _import_optuna()
-    study_dir = (Path(out) / config.name).resolve()
-    study_dir.mkdir(parents=True, exist_ok=True)
     _check_study_file(study_dir, config)
     with ray_session(address):
         from ray import tune
@@ -1071,9 +1132,11 @@ def run_study_ray(
 
 __all__ = [
     "FIRST_TUNING_SEED",
+    "STUDY_LOCK_FILE",
     "TUNING_SEEDS",
     "TUNING_VALIDATION_SEED",
     "StudyConfig",
+    "StudyInUseError",
     "baseline_params",
     "draw_params",
     "file_settings",
@@ -1087,6 +1150,7 @@ __all__ = [
     "run_trial",
     "sample_params",
     "storage_url",
+    "study_lock",
     "trial_seed_rates",
     "trial_spec",
 ]

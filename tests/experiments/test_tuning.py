@@ -21,8 +21,10 @@ from sb3_fed.experiments import hparams as hp  # noqa: E402
 from sb3_fed.experiments.results import DONE_FILE, METRICS_FILE, read_metrics  # noqa: E402
 from sb3_fed.experiments.tuning import (  # noqa: E402
     ASK_LOCK_FILE,
+    STUDY_LOCK_FILE,
     TUNING_VALIDATION_SEED,
     StudyConfig,
+    StudyInUseError,
     ask_trial,
     baseline_params,
     draw_params,
@@ -94,6 +96,34 @@ def test_ask_waits_for_the_study_lock(tmp_path):
     trial = ask_trial(study, tmp_path, timeout=5)
     assert trial.number == 0 and trial.user_attrs["run_group"] == "trial0000"
     assert [t.state.name for t in study.get_trials(deepcopy=False)] == ["RUNNING"]
+
+
+def test_a_second_command_on_a_live_study_is_refused(tmp_path, capsys):
+    """While a command runs a study, another must not read its running trials as a killed one's."""
+    from filelock import FileLock
+
+    from sb3_fed.cli import main
+
+    config = _config()
+    study_dir = tmp_path / config.name
+    study_dir.mkdir()
+    study = load_study(config, study_dir)
+    running = ask_trial(study, study_dir)  # the live command's trial
+    with FileLock(study_dir / STUDY_LOCK_FILE):  # held by the live command
+        with pytest.raises(StudyInUseError, match="run one `sagin-fed tune` command per study"):
+            run_study(config, tmp_path, progress=False)
+        flags = ["--method", "fedpg-ap", "--budget", "test", "--seeds", "100", "--trials", "2"]
+        assert (
+            main(["tune", *flags, "--eval-every", "20", "--final-eval-runs", "3", "--out", str(tmp_path)])
+            == 2
+        )
+        assert "is being run by another process" in capsys.readouterr().err
+    # untouched: still running, nothing retried
+    assert [t.state.name for t in study.get_trials(deepcopy=False)] == ["RUNNING"]
+    assert running.number == 0
+    # once the live command is gone (a killed one's lock goes with its process), its trial is retried
+    summary = run_study(_config(n_trials=1), tmp_path, progress=False)
+    assert summary["trials"] == {"FAIL": 1, "COMPLETE": 1}
 
 
 def _ask_repeatedly(config_dict: dict, study_dir: str, worker: int, times: int, barrier, out) -> None:
