@@ -215,7 +215,7 @@ class StudyConfig:
         parts = [self.method] + ([self.head, self.credit] if self.head else [])
         parts += [self.flight] * (self.flight != "polar") + ["relative"] * (self.observation == "relative")
         parts += [f"offset{self.offset_scale:g}"] if self.offset_scale is not None else []
-        parts += [self.los] * (self.los != "ones") + [self.handover] * (self.handover != "paper")
+        parts += self._scene_parts()
         parts += [self.phase_logits] * (self.phase_logits != "state")
         parts += [f"element{self.element_lr_scale:g}"] * (self.element_lr_scale != 1.0)
         parts += [f"floor{self.lr_floor:g}"] * (self.lr_floor != 1.0)
@@ -230,9 +230,13 @@ class StudyConfig:
         another scene (``los``, ``handover``) has another optimum: it gets a file of its own
         instead of replacing the paper scene's entry.
         """
-        parts = ["tuned", *([self.head, self.credit] if self.head else ["local"])]
-        parts += [self.los] * (self.los != "ones") + [self.handover] * (self.handover != "paper")
-        return "-".join(str(p) for p in parts) + ".yml"
+        parts = ["tuned", *([self.head, self.credit] if self.head else ["local"]), *self._scene_parts()]
+        return "-".join(parts) + ".yml"
+
+    def _scene_parts(self) -> list[str]:
+        """The scene's parts of :attr:`name` and :attr:`merge_file`: ``los`` and ``handover``
+        where they leave the paper's."""
+        return [self.los] * (self.los != "ones") + [self.handover] * (self.handover != "paper")
 
     @property
     def points(self) -> int:
