@@ -15,7 +15,9 @@
 # 1115/949/1178, mean 1081; results/tuning/pilots/offset_scale.py and offset100.yml).
 # `--hparams tuned-beyond-paper` or `--credit factored-slot` picks it. Only FedPG-AP has been tuned
 # with these options: FedPG-NP, -FP and SVRPG take FedPG-AP's values (SVRPG has no nodes' step).
-# The local learners have no entry: they keep the budget's settings. The file's previous versions
+# A2C as the local learner (a2c-local) has its own study with the env's options and the tied vector
+# (16 trials on the same tuning seeds; its entry added on 2026-12-25). PPO (ppo-local) has no entry
+# yet: it keeps the budget's settings until its study ends. The file's previous versions
 # are results/paper-beyond-tied/hparams.yml (the offsets on the half-widths),
 # results/paper-beyond-relative/hparams.yml (a constant, untied vector and step size) and
 # results/paper-beyond/hparams.yml (three options, the sigmoid head).
@@ -84,3 +86,13 @@ SAGIN-Hotspot-v0:
     flight: cartesian  # beyond the paper: the env's Cartesian flight step; the study's
     observation: relative  # beyond the paper: the users' offsets from the UAV appended to the state; the study's
     offset_scale: 100.0  # beyond the paper: the users' offsets read on 100 m, d / max(100 m, |d|); the study's were on the half-widths, 100 m chosen of 50/100/200 in pilots on tuning seeds 100/101/102 (results/tuning/pilots/offset_scale.jsonl)
+  a2c-local:  # study a2c-local-cartesian-relative-offset100-tied-paper, trial 18: 1036.2 kbps, the mean of 1085/916/1108 on tuning seeds 100/101/102 (16 trials: 14 complete, 2 pruned; the runner-up, trial 19, 998.0)
+    learning_rate: 0.0014998059520343195  # study a2c-local-cartesian-relative-offset100-tied-paper, trial 18 (A2C's RMSprop step on every node)
+    gamma: 0.95  # study a2c-local-cartesian-relative-offset100-tied-paper, trial 18
+    ent_coef: 1.0648751526404864e-08  # study a2c-local-cartesian-relative-offset100-tied-paper, trial 18
+    gae_lambda: 0.98  # study a2c-local-cartesian-relative-offset100-tied-paper, trial 18
+    phase_lr_scale: 25.379880116483623  # study a2c-local-cartesian-relative-offset100-tied-paper, trial 18
+    phase_logits: tied  # beyond the paper: one learned phase vector, a row shared by the elements plus their offsets; the study's
+    flight: cartesian  # beyond the paper: the env's Cartesian flight step; the study's
+    observation: relative  # beyond the paper: the users' offsets from the UAV appended to the state; the study's
+    offset_scale: 100.0  # beyond the paper: the users' offsets read on 100 m; the study's

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -229,8 +230,8 @@ def test_the_line_of_sight_and_handover_reach_the_env():
 def test_tuned_beyond_paper_carries_the_options():
     assert hp.default_name("factored-slot") == "tuned-beyond-paper"
     settings = hp.settings_for(hp.load("tuned-beyond-paper"), "paper")
-    # FedPG-AP and FedPG-NP were tuned with the options; FedPG-FP and SVRPG take FedPG-AP's values
-    assert set(settings) == {"fedpg-ap", "fedpg-np", "fedpg-fp", "svrpg"}
+    # FedPG-AP, FedPG-NP and A2C were tuned with the options; FedPG-FP and SVRPG take FedPG-AP's values
+    assert set(settings) == {"fedpg-ap", "fedpg-np", "fedpg-fp", "svrpg", "a2c-local"}
     assert settings["fedpg-fp"] == settings["fedpg-ap"]
     np_spec = RunSpec.from_budget("fedpg-np", "paper", **settings["fedpg-np"])
     # the study's options are FedPG-AP's; its own values (trial 19) differ, separate nodes' step
@@ -261,7 +262,9 @@ def test_tuned_beyond_paper_carries_the_options():
     assert settings["fedpg-ap"] == {**tied["fedpg-ap"], "env_kwargs": env}
     # pinned for the grid made on it, as each earlier version is; the version before FedPG-NP's
     # study is paper-beyond-offset's, the same but FedPG-NP on FedPG-AP's values
-    assert hp.settings_for(hp.load(ROOT / "results" / "paper-beyond-np" / "hparams.yml"), "paper") == settings
+    # (the native methods: A2C's entry came after that grid)
+    natives = {m: v for m, v in settings.items() if m != "a2c-local"}
+    assert hp.settings_for(hp.load(ROOT / "results" / "paper-beyond-np" / "hparams.yml"), "paper") == natives
     offset = hp.settings_for(hp.load(ROOT / "results" / "paper-beyond-offset" / "hparams.yml"), "paper")
     assert offset == {**settings, "fedpg-np": settings["fedpg-ap"]}
     # the grid on FedPG-AP's study's best (not shipped): its element offsets on 0.1, the others as there
@@ -279,3 +282,18 @@ def test_the_light_copies_of_the_choices_match_the_package():
 
     assert CREDITS == CREDIT_RULES
     assert PHASE_LOGITS == POLICY_PHASE_LOGITS and PHASE_VECTORS == POLICY_PHASE_VECTORS
+
+
+def test_tuned_beyond_paper_a2c_entry_is_its_studys_best_trial():
+    settings = hp.settings_for(hp.load("tuned-beyond-paper"), "paper")["a2c-local"]
+    spec = dataclasses.asdict(RunSpec.from_budget("a2c-local", "paper", **settings))
+    trial = ROOT / "results" / "tuning" / "a2c-local-cartesian-relative-offset100-tied-paper"
+    stored = json.loads((trial / "trial0018_seed100" / "config.json").read_text())["spec"]
+    # the run's identity, seeds and the tuner's threshold mode aside, the entry is trial 18's run
+    identity = ("experiment", "group", "label", "seed", "federation_seed", "threshold_mode", "thresholds")
+    for key in identity:
+        spec.pop(key), stored.pop(key)
+    assert json.loads(json.dumps(spec)) == stored
+    assert stored["local_learner_kwargs"]["learning_rate"] == pytest.approx(1.4998e-3, rel=1e-4)
+    pinned = hp.settings_for(hp.load(ROOT / "results" / "paper-beyond-offset" / "hparams.yml"), "paper")
+    assert pinned["a2c-local"] == settings  # the local learners' grid runs on the same entry
