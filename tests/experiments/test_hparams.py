@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import json
 from pathlib import Path
 
@@ -286,14 +285,12 @@ def test_the_light_copies_of_the_choices_match_the_package():
 
 def test_tuned_beyond_paper_a2c_entry_is_its_studys_best_trial():
     settings = hp.settings_for(hp.load("tuned-beyond-paper"), "paper")["a2c-local"]
-    spec = dataclasses.asdict(RunSpec.from_budget("a2c-local", "paper", **settings))
+    spec = RunSpec.from_budget("a2c-local", "paper", **settings)
     trial = ROOT / "results" / "tuning" / "a2c-local-cartesian-relative-offset100-tied-paper"
-    stored = json.loads((trial / "trial0018_seed100" / "config.json").read_text())["spec"]
+    stored = read_run_config(trial / "trial0018_seed100")
     # the run's identity, seeds and the tuner's threshold mode aside, the entry is trial 18's run
     identity = ("experiment", "group", "label", "seed", "federation_seed", "threshold_mode", "thresholds")
-    for key in identity:
-        spec.pop(key), stored.pop(key)
-    assert json.loads(json.dumps(spec)) == stored
-    assert stored["local_learner_kwargs"]["learning_rate"] == pytest.approx(1.4998e-3, rel=1e-4)
+    assert stored.replace(**{key: getattr(spec, key) for key in identity}) == spec
+    assert stored.local_learner_kwargs["learning_rate"] == pytest.approx(1.4998e-3, rel=1e-4)
     pinned = hp.settings_for(hp.load(ROOT / "results" / "paper-beyond-offset" / "hparams.yml"), "paper")
     assert pinned["a2c-local"] == settings  # the local learners' grid runs on the same entry
