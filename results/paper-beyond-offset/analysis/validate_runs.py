@@ -4,7 +4,10 @@ fresh environments of its hotspot (validation seed 1,000,003), the sampled draws
 
 The runs copied from the training comparison (e.g. initial_partition's e0-1 and thresholds'
 (2.5, 3.0)) have no model in a fresh checkout; their rows are taken from the validation's own
-`seeds.csv` when the copy's config hash matches, so every group gets its 5 seeds.
+`seeds.csv` when the copy's config hash matches, so every group gets its 5 seeds. A run the
+runner copied from another experiment of this folder (its `DONE` names it in `reused_from`, e.g.
+local_learners' GPOMDP group, a copy of thresholds-relative's (2.5, 3.0)) takes that run's rows
+from `analysis/validate-SOURCE.csv`, again only when the config hashes match.
 
     python results/paper-beyond-offset/analysis/validate_runs.py initial_partition
     python results/paper-beyond-offset/analysis/validate_runs.py thresholds --threshold-mode relative
@@ -20,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import json
 from pathlib import Path
 
 from sagin_envs.files import atomic_path
@@ -50,8 +54,29 @@ def _write(path: Path, rows: list[list]) -> None:
         writer.writerows(rows)
 
 
+def _reused_rows(results_dir: Path, group: str, run) -> list[list]:
+    """The validated rows of the run of another experiment the runner copied this run from, if any."""
+    done = json.loads((run.run_dir / "DONE").read_text()) if (run.run_dir / "DONE").exists() else {}
+    if "reused_from" not in done:
+        return []
+    folder, source_id = done["reused_from"].split("/")
+    source = results_dir / folder / source_id
+    if (
+        not (source / "config.json").exists()
+        or read_run_config(source).config_hash() != run.spec.config_hash()
+    ):
+        return []
+    return [
+        [group, run.run_id, run.spec.seed, r["mode"], r["node"], float(r["mean_rate_kbps"])]
+        for r in _read(results_dir / "analysis" / f"validate-{folder}.csv")
+        if r["run_id"] == source_id
+    ]
+
+
 def _copied_rows(results_dir: Path, group: str, run, seeds_csv: list[dict[str, str]]) -> list[list]:
     """The validation's rows of the training-comparison run this run is a copy of, if any."""
+    if reused := _reused_rows(results_dir, group, run):
+        return reused
     source_id = f"fedpg-ap_seed{run.spec.seed}"
     source = results_dir / "training_comparison" / source_id
     if not (source / "config.json").exists():
