@@ -283,19 +283,22 @@ def test_the_light_copies_of_the_choices_match_the_package():
     assert PHASE_LOGITS == POLICY_PHASE_LOGITS and PHASE_VECTORS == POLICY_PHASE_VECTORS
 
 
-# each learner's shipped entry: its study, the trial it is, and that trial's step size as a spot check
+# each learner's shipped entry: its study, the trial it is, the trial's run folders (a retried draw
+# runs in the folders of the trial it retries) and that trial's step size as a spot check
 LEARNER_ENTRIES = [
-    ("a2c-local", "a2c-local-cartesian-relative-offset100-tied-paper", 18, 1.4998e-3),
+    ("a2c-local", "a2c-local-cartesian-relative-offset100-tied-paper", 18, "trial0018", 1.4998e-3),
 ]
 
 
-@pytest.mark.parametrize(("method", "study", "trial", "learning_rate"), LEARNER_ENTRIES)
-def test_tuned_beyond_paper_learner_entry_is_its_studys_best_trial(method, study, trial, learning_rate):
+@pytest.mark.parametrize(("method", "study", "trial", "group", "learning_rate"), LEARNER_ENTRIES)
+def test_tuned_beyond_paper_learner_entry_is_its_studys_best_trial(
+    method, study, trial, group, learning_rate
+):
     settings = hp.settings_for(hp.load("tuned-beyond-paper"), "paper")[method]
     spec = RunSpec.from_budget(method, "paper", **settings)
     folder = ROOT / "results" / "tuning" / study
     assert json.loads((folder / "study.json").read_text())["best_trial"] == trial
-    stored = read_run_config(folder / f"trial{trial:04d}_seed100")
+    stored = read_run_config(folder / f"{group}_seed100")
     # the run's identity, seeds and the tuner's threshold mode aside, the entry is the trial's run
     identity = ("experiment", "group", "label", "seed", "federation_seed", "threshold_mode", "thresholds")
     assert stored.replace(**{key: getattr(spec, key) for key in identity}) == spec
