@@ -9,3 +9,14 @@ SAGIN-Hotspot-v0:
     flight: cartesian
     observation: relative
     offset_scale: 100.0
+  ppo-local:  # sagin-fed tune study ppo-local-cartesian-relative-offset100-tied-paper: best of 14 complete and 2 pruned trials (trial 14), mean validated rate 822.6 kbps on tuning seeds 100, 101, 102
+    learning_rate: 0.00187676558794812
+    gamma: 0.9
+    ent_coef: 9.789827356448245e-08
+    gae_lambda: 1.0
+    clip_range: 0.1
+    phase_lr_scale: 28.86429748883449
+    phase_logits: tied
+    flight: cartesian
+    observation: relative
+    offset_scale: 100.0
