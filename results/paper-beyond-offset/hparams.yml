@@ -16,9 +16,9 @@
 # `--hparams tuned-beyond-paper` or `--credit factored-slot` picks it. Only FedPG-AP has been tuned
 # with these options: FedPG-NP, -FP and SVRPG take FedPG-AP's values (SVRPG has no nodes' step).
 # A2C as the local learner (a2c-local) has its own study with the env's options and the tied vector
-# (16 trials on the same tuning seeds; its entry added on 2026-12-25). PPO (ppo-local) has no entry
-# yet: it keeps the budget's settings until its study ends. The file's previous versions
-# are results/paper-beyond-tied/hparams.yml (the offsets on the half-widths),
+# (16 trials on the same tuning seeds; its entry added on 2026-12-25), and so has PPO as the local
+# learner (ppo-local; 16 trials, PPO's clip range searched too; its entry added on 2026-12-25).
+# The file's previous versions are results/paper-beyond-tied/hparams.yml (the offsets on the half-widths),
 # results/paper-beyond-relative/hparams.yml (a constant, untied vector and step size) and
 # results/paper-beyond/hparams.yml (three options, the sigmoid head).
 SAGIN-Hotspot-v0:
@@ -92,6 +92,17 @@ SAGIN-Hotspot-v0:
     ent_coef: 1.0648751526404864e-08  # study a2c-local-cartesian-relative-offset100-tied-paper, trial 18
     gae_lambda: 0.98  # study a2c-local-cartesian-relative-offset100-tied-paper, trial 18
     phase_lr_scale: 25.379880116483623  # study a2c-local-cartesian-relative-offset100-tied-paper, trial 18
+    phase_logits: tied  # beyond the paper: one learned phase vector, a row shared by the elements plus their offsets; the study's
+    flight: cartesian  # beyond the paper: the env's Cartesian flight step; the study's
+    observation: relative  # beyond the paper: the users' offsets from the UAV appended to the state; the study's
+    offset_scale: 100.0  # beyond the paper: the users' offsets read on 100 m; the study's
+  ppo-local:  # study ppo-local-cartesian-relative-offset100-tied-paper, trial 14: 822.6 kbps, the mean of 846/698/924 on tuning seeds 100/101/102 (16 trials: 14 complete, 2 pruned; the runner-up, trial 7, 806.9)
+    learning_rate: 0.00187676558794812  # study ppo-local-cartesian-relative-offset100-tied-paper, trial 14 (PPO's Adam step on every node)
+    gamma: 0.9  # study ppo-local-cartesian-relative-offset100-tied-paper, trial 14
+    ent_coef: 9.789827356448245e-08  # study ppo-local-cartesian-relative-offset100-tied-paper, trial 14
+    gae_lambda: 1.0  # study ppo-local-cartesian-relative-offset100-tied-paper, trial 14
+    clip_range: 0.1  # study ppo-local-cartesian-relative-offset100-tied-paper, trial 14
+    phase_lr_scale: 28.86429748883449  # study ppo-local-cartesian-relative-offset100-tied-paper, trial 14
     phase_logits: tied  # beyond the paper: one learned phase vector, a row shared by the elements plus their offsets; the study's
     flight: cartesian  # beyond the paper: the env's Cartesian flight step; the study's
     observation: relative  # beyond the paper: the users' offsets from the UAV appended to the state; the study's

@@ -229,8 +229,8 @@ def test_the_line_of_sight_and_handover_reach_the_env():
 def test_tuned_beyond_paper_carries_the_options():
     assert hp.default_name("factored-slot") == "tuned-beyond-paper"
     settings = hp.settings_for(hp.load("tuned-beyond-paper"), "paper")
-    # FedPG-AP, FedPG-NP and A2C were tuned with the options; FedPG-FP and SVRPG take FedPG-AP's values
-    assert set(settings) == {"fedpg-ap", "fedpg-np", "fedpg-fp", "svrpg", "a2c-local"}
+    # FedPG-AP, FedPG-NP, A2C and PPO were tuned with the options; FedPG-FP and SVRPG take FedPG-AP's
+    assert set(settings) == {"fedpg-ap", "fedpg-np", "fedpg-fp", "svrpg", "a2c-local", "ppo-local"}
     assert settings["fedpg-fp"] == settings["fedpg-ap"]
     np_spec = RunSpec.from_budget("fedpg-np", "paper", **settings["fedpg-np"])
     # the study's options are FedPG-AP's; its own values (trial 19) differ, separate nodes' step
@@ -261,8 +261,8 @@ def test_tuned_beyond_paper_carries_the_options():
     assert settings["fedpg-ap"] == {**tied["fedpg-ap"], "env_kwargs": env}
     # pinned for the grid made on it, as each earlier version is; the version before FedPG-NP's
     # study is paper-beyond-offset's, the same but FedPG-NP on FedPG-AP's values
-    # (the native methods: A2C's entry came after that grid)
-    natives = {m: v for m, v in settings.items() if m != "a2c-local"}
+    # (the native methods: the learners' entries came after that grid)
+    natives = {m: v for m, v in settings.items() if m not in ("a2c-local", "ppo-local")}
     assert hp.settings_for(hp.load(ROOT / "results" / "paper-beyond-np" / "hparams.yml"), "paper") == natives
     offset = hp.settings_for(hp.load(ROOT / "results" / "paper-beyond-offset" / "hparams.yml"), "paper")
     assert offset == {**settings, "fedpg-np": settings["fedpg-ap"]}
@@ -287,6 +287,7 @@ def test_the_light_copies_of_the_choices_match_the_package():
 # runs in the folders of the trial it retries) and that trial's step size as a spot check
 LEARNER_ENTRIES = [
     ("a2c-local", "a2c-local-cartesian-relative-offset100-tied-paper", 18, "trial0018", 1.4998e-3),
+    ("ppo-local", "ppo-local-cartesian-relative-offset100-tied-paper", 14, "trial0014", 1.8768e-3),
 ]
 
 
