@@ -109,6 +109,24 @@ def test_the_environment_quickstart_runs_as_written(capsys):
     assert namespace["reward"] >= 0.0
 
 
+def test_the_federated_quickstart_runs_as_written(tmp_path, monkeypatch):
+    """The training quickstart as written, its 30,000 traces cut to one epoch (the same calls)."""
+    (source,) = [block for block in blocks("python") if "make_model(" in block]
+    assert "total_traces=30_000" in source
+    monkeypatch.chdir(tmp_path)  # model.save writes fedpg_ap.zip here
+    namespace: dict = {}
+    short = source.replace("total_traces=30_000", "total_traces=1")
+    exec(compile(short, "README.md (federated quickstart)", "exec"), namespace)
+    from sb3_fed.experiments import hparams as hp
+
+    shipped = hp.settings_for(hp.load("tuned"), "paper")["fedpg-ap"]
+    trained = namespace["FedPG"].load(tmp_path / "fedpg_ap.zip")
+    assert trained.learning_rate == shipped["learning_rate"] and trained.gamma == shipped["gamma"]
+    assert trained.num_traces > 0
+    assert namespace["fed"].make_env(0).action_space.contains(namespace["action"])
+    assert namespace["model"].learning_rate == 1e-3  # the constructor's own default: untuned
+
+
 def test_the_readme_is_a_front_page():
     text = README.read_text()
     assert len(text.splitlines()) <= 125

@@ -2,27 +2,59 @@
 # own slot's reward. Beyond the paper: the paper's estimator (credit joint, tuned.yml) stays the
 # default for reproducing its figures. Layout: env key -> method -> settings (hparams.py).
 #
-# PILOT VALUES, not yet the study's (issue 17): on the tuning federations and training seeds 100
-# and 101 only, never on the evaluation seeds 0-4. FedPG-AP, paper settings, sigmoid head, lr 1e-2,
-# 15,000 traces, one global step per epoch (master=None), 5 nodes validated deterministic on 8
-# fresh episodes each: mean 573 kbps (seed 100) and 567 kbps (seed 101), against 3.5 kbps for the
-# joint estimator in the same setting. The runs here keep the SVRPG master of the paper. To be
-# replaced by the output of `sagin-fed tune --credit factored` (docs/tuning.md). The local learners
-# have their own loss: no credit, no entry.
+# FedPG-AP's values are trial 12 of `sagin-fed tune --method fedpg-ap --head sigmoid --credit
+# factored --trials 16 --workers 2 --out results/tuning` (study fedpg-ap-sigmoid-factored-paper: 13
+# complete and 3 pruned trials), on the tuning federations and training seeds 100-102 only, never
+# on the evaluation seeds 0-4: 567.5 kbps, the mean of 648/489/566, against 357.5 (771/258/43) for
+# this file's previous pilot values (lr 1e-2 tied, gamma 0.99, iw_clip 10, Adam (0.9, 0.999,
+# 1e-5), head gain 0.01; the study's trial 0). Its sampled policy's training reward at the end
+# (1,753/1,320/1,183, mean 1,419) is not below theirs (924/1,268/1,481, mean 1,224). Shipped on
+# 2026-12-25 (docs/tuning.md, "What ships"). FedPG-NP and FedPG-FP take FedPG-AP's values (no study
+# of their own with this estimator). SVRPG has one step size, and trial 12's two differ (the
+# master's 3.5e-4, the nodes' 4.9e-2): it takes the master's, since its nodes run the SVRPG inner
+# loop that FedPG's master runs (Alg. 1 lines 14-20), and FedPG-AP's other values; not measured
+# for SVRPG. The local learners have their own loss: no credit, no entry.
 SAGIN-Hotspot-v0:
-  fedpg-ap:
-    head: sigmoid          # the paper's head (Sec. V.A)
-    credit: factored       # issue 17 pilot, seeds 100/101: mean 567-573 kbps at 15,000 traces
-    learning_rate: 0.01    # issue 17 pilot value (seeds 100/101); to be replaced by the study
-  fedpg-np:
-    head: sigmoid          # the paper's head (Sec. V.A)
-    credit: factored       # FedPG-AP's pilot setting, not measured for -NP
-    learning_rate: 0.01    # FedPG-AP's pilot value (seeds 100/101); to be replaced by the study
-  fedpg-fp:
-    head: sigmoid          # the paper's head (Sec. V.A)
-    credit: factored       # FedPG-AP's pilot setting, not measured for -FP
-    learning_rate: 0.01    # FedPG-AP's pilot value (seeds 100/101); to be replaced by the study
-  svrpg:
-    head: sigmoid          # the paper's head (Sec. V.A)
-    credit: factored       # FedPG-AP's pilot setting, not measured for SVRPG
-    learning_rate: 0.01    # FedPG-AP's pilot value (seeds 100/101); to be replaced by the study
+  fedpg-ap:  # study fedpg-ap-sigmoid-factored-paper, trial 12: 567.5 kbps, the mean of 648/489/566 on tuning seeds 100/101/102 (the pilot values, trial 0: 357.5)
+    head: sigmoid  # the paper's head (Sec. V.A); the study's (fixed for it)
+    credit: factored  # beyond the paper: the phases credited with their own slot's reward; the study's (fixed for it)
+    learning_rate: 0.00034730010921729573  # study fedpg-ap-sigmoid-factored-paper, trial 12 (the master's)
+    local_learning_rate: 0.04870592995720526  # study fedpg-ap-sigmoid-factored-paper, trial 12 (the nodes', separate)
+    gamma: 0.9  # study fedpg-ap-sigmoid-factored-paper, trial 12
+    iw_clip: null  # study fedpg-ap-sigmoid-factored-paper, trial 12 (no truncation)
+    adam_beta1: 0.5  # study fedpg-ap-sigmoid-factored-paper, trial 12
+    adam_beta2: 0.999  # study fedpg-ap-sigmoid-factored-paper, trial 12
+    adam_eps: 0.0006572752282600785  # study fedpg-ap-sigmoid-factored-paper, trial 12
+    head_gain: 0.13768172270480786  # study fedpg-ap-sigmoid-factored-paper, trial 12
+  fedpg-np:  # FedPG-AP's trial 12, not measured for FedPG-NP
+    head: sigmoid  # the paper's head (Sec. V.A)
+    credit: factored  # FedPG-AP's study's estimator
+    learning_rate: 0.00034730010921729573  # FedPG-AP's: study fedpg-ap-sigmoid-factored-paper, trial 12 (the master's)
+    local_learning_rate: 0.04870592995720526  # FedPG-AP's: study fedpg-ap-sigmoid-factored-paper, trial 12 (the nodes')
+    gamma: 0.9  # FedPG-AP's: study fedpg-ap-sigmoid-factored-paper, trial 12
+    iw_clip: null  # FedPG-AP's: study fedpg-ap-sigmoid-factored-paper, trial 12 (no truncation)
+    adam_beta1: 0.5  # FedPG-AP's: study fedpg-ap-sigmoid-factored-paper, trial 12
+    adam_beta2: 0.999  # FedPG-AP's: study fedpg-ap-sigmoid-factored-paper, trial 12
+    adam_eps: 0.0006572752282600785  # FedPG-AP's: study fedpg-ap-sigmoid-factored-paper, trial 12
+    head_gain: 0.13768172270480786  # FedPG-AP's: study fedpg-ap-sigmoid-factored-paper, trial 12
+  fedpg-fp:  # FedPG-AP's trial 12, not measured for FedPG-FP
+    head: sigmoid  # the paper's head (Sec. V.A)
+    credit: factored  # FedPG-AP's study's estimator
+    learning_rate: 0.00034730010921729573  # FedPG-AP's: study fedpg-ap-sigmoid-factored-paper, trial 12 (the master's)
+    local_learning_rate: 0.04870592995720526  # FedPG-AP's: study fedpg-ap-sigmoid-factored-paper, trial 12 (the nodes')
+    gamma: 0.9  # FedPG-AP's: study fedpg-ap-sigmoid-factored-paper, trial 12
+    iw_clip: null  # FedPG-AP's: study fedpg-ap-sigmoid-factored-paper, trial 12 (no truncation)
+    adam_beta1: 0.5  # FedPG-AP's: study fedpg-ap-sigmoid-factored-paper, trial 12
+    adam_beta2: 0.999  # FedPG-AP's: study fedpg-ap-sigmoid-factored-paper, trial 12
+    adam_eps: 0.0006572752282600785  # FedPG-AP's: study fedpg-ap-sigmoid-factored-paper, trial 12
+    head_gain: 0.13768172270480786  # FedPG-AP's: study fedpg-ap-sigmoid-factored-paper, trial 12
+  svrpg:  # FedPG-AP's trial 12 with the master's step as its one step size, not measured for SVRPG
+    head: sigmoid  # the paper's head (Sec. V.A)
+    credit: factored  # FedPG-AP's study's estimator
+    learning_rate: 0.00034730010921729573  # FedPG-AP's master's: study fedpg-ap-sigmoid-factored-paper, trial 12 (SVRPG has no nodes' step)
+    gamma: 0.9  # FedPG-AP's: study fedpg-ap-sigmoid-factored-paper, trial 12
+    iw_clip: null  # FedPG-AP's: study fedpg-ap-sigmoid-factored-paper, trial 12 (no truncation)
+    adam_beta1: 0.5  # FedPG-AP's: study fedpg-ap-sigmoid-factored-paper, trial 12
+    adam_beta2: 0.999  # FedPG-AP's: study fedpg-ap-sigmoid-factored-paper, trial 12
+    adam_eps: 0.0006572752282600785  # FedPG-AP's: study fedpg-ap-sigmoid-factored-paper, trial 12
+    head_gain: 0.13768172270480786  # FedPG-AP's: study fedpg-ap-sigmoid-factored-paper, trial 12

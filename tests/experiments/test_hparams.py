@@ -22,17 +22,46 @@ def test_shipped_files_load(name):
     assert set(data[hp.ENV_ID]) <= set(METHODS)
 
 
-def test_tuned_is_the_pilot_sigmoid_head():
+def test_tuned_is_the_joint_credit_studys_best_trial():
+    """`tuned` (the default of train and run): FedPG-AP's entry is trial 13 of the paper estimator's
+    study, its stored run's settings; the other native methods take the same values."""
     settings = hp.settings_for(hp.load("tuned"), "paper")
-    for method in ("fedpg-ap", "fedpg-np", "fedpg-fp", "svrpg"):
-        spec = RunSpec.from_budget(method, "paper", **settings[method])
-        assert spec.output_activation == "sigmoid"
-        assert spec.learning_rate == pytest.approx(1e-2, rel=0, abs=0)
-        assert spec.credit == "joint"
-    factored = hp.settings_for(hp.load(hp.default_name("factored")), "paper")
-    assert factored["fedpg-ap"]["credit"] == "factored"
+    assert set(settings) == {"fedpg-ap", "fedpg-np", "fedpg-fp", "svrpg"}
+    spec = RunSpec.from_budget("fedpg-ap", "paper", **settings["fedpg-ap"])
+    folder = ROOT / "results" / "tuning" / "fedpg-ap-sigmoid-joint-paper"
+    assert json.loads((folder / "study.json").read_text())["best_trial"] == 13
+    stored = read_run_config(folder / "trial0013_seed100")
+    identity = ("experiment", "group", "label", "seed", "federation_seed", "threshold_mode", "thresholds")
+    assert stored.replace(**{key: getattr(spec, key) for key in identity}) == spec
+    assert (spec.output_activation, spec.credit, spec.iw_clip) == ("sigmoid", "joint", None)
+    assert spec.learning_rate == pytest.approx(0.026889, rel=1e-4) and spec.local_learning_rate is None
+    # tied steps, so SVRPG (one step size) takes FedPG-AP's entry as it is
+    assert all(settings[m] == settings["fedpg-ap"] for m in ("fedpg-np", "fedpg-fp", "svrpg"))
+    # the paper's estimator, not the options: the env's defaults
+    assert spec.env_kwargs == {} and spec.phase_logits == "state"
+    # the evaluation grid on it runs on a pinned copy
+    pinned = hp.settings_for(hp.load(ROOT / "results" / "paper-tuned" / "hparams.yml"), "paper")
+    assert pinned == settings
     # no entry at the quick budget: the runs keep the budget's settings
     assert hp.settings_for(hp.load("tuned"), "quick") == {}
+
+
+def test_tuned_factored_is_the_factored_studys_best_trial():
+    """`tuned-factored` (the default with --credit factored): FedPG-AP's entry is trial 12 of the
+    factored study, separate steps; SVRPG takes the master's step as its one step size."""
+    assert hp.default_name("factored") == "tuned-factored"
+    settings = hp.settings_for(hp.load("tuned-factored"), "paper")
+    spec = RunSpec.from_budget("fedpg-ap", "paper", **settings["fedpg-ap"])
+    folder = ROOT / "results" / "tuning" / "fedpg-ap-sigmoid-factored-paper"
+    assert json.loads((folder / "study.json").read_text())["best_trial"] == 12
+    stored = read_run_config(folder / "trial0012_seed100")
+    identity = ("experiment", "group", "label", "seed", "federation_seed", "threshold_mode", "thresholds")
+    assert stored.replace(**{key: getattr(spec, key) for key in identity}) == spec
+    assert (spec.output_activation, spec.credit) == ("sigmoid", "factored")
+    assert spec.local_learning_rate == pytest.approx(0.048706, rel=1e-4)
+    assert all(settings[m] == settings["fedpg-ap"] for m in ("fedpg-np", "fedpg-fp"))
+    master_only = {k: v for k, v in settings["fedpg-ap"].items() if k != "local_learning_rate"}
+    assert settings["svrpg"] == master_only
 
 
 @pytest.mark.parametrize("budget", list(BUDGETS))

@@ -192,7 +192,8 @@ def test_baseline_is_the_shipped_entry():
     spec = trial_spec(StudyConfig(method="fedpg-ap", credit="factored"), params, "x", 100)
     assert spec.learning_rate == shipped["learning_rate"]
     assert (spec.output_activation, spec.credit) == ("sigmoid", "factored")
-    assert spec.local_learning_rate is None and spec.iw_clip == 10.0 and spec.head_gain == 0.01
+    assert spec.local_learning_rate == shipped["local_learning_rate"] and spec.iw_clip is None
+    assert spec.head_gain == shipped["head_gain"] and spec.gamma == shipped["gamma"]
     # the linear head at the test budget: the stored grid's settings (untuned)
     name, params = baseline_params(_config(head="linear"))
     assert name == "untuned" and params["learning_rate"] == pytest.approx(3e-3)
