@@ -11,9 +11,10 @@
 # (1,753/1,320/1,183, mean 1,419) is not below theirs (924/1,268/1,481, mean 1,224). Shipped on
 # 2026-12-25 (docs/tuning.md, "What ships"). FedPG-NP and FedPG-FP take FedPG-AP's values (no study
 # of their own with this estimator). SVRPG has one step size, and trial 12's two differ (the
-# master's 3.5e-4, the nodes' 4.9e-2): it takes the master's, since its nodes run the SVRPG inner
-# loop that FedPG's master runs (Alg. 1 lines 14-20), and FedPG-AP's other values; not measured
-# for SVRPG. The local learners have their own loss: no credit, no entry.
+# master's 3.5e-4, the nodes' 4.9e-2): it takes the nodes', with FedPG-AP's other values, after a
+# pilot of both on tuning seed 100 (results/tuning/pilots/svrpg-factored-step; 10 fresh
+# environments per node, the tuner's validation): 629.6 kbps with the nodes' step, 226.6 with the
+# master's. The local learners have their own loss: no credit, no entry.
 SAGIN-Hotspot-v0:
   fedpg-ap:  # study fedpg-ap-sigmoid-factored-paper, trial 12: 567.5 kbps, the mean of 648/489/566 on tuning seeds 100/101/102 (the pilot values, trial 0: 357.5)
     head: sigmoid  # the paper's head (Sec. V.A); the study's (fixed for it)
@@ -48,10 +49,10 @@ SAGIN-Hotspot-v0:
     adam_beta2: 0.999  # FedPG-AP's: study fedpg-ap-sigmoid-factored-paper, trial 12
     adam_eps: 0.0006572752282600785  # FedPG-AP's: study fedpg-ap-sigmoid-factored-paper, trial 12
     head_gain: 0.13768172270480786  # FedPG-AP's: study fedpg-ap-sigmoid-factored-paper, trial 12
-  svrpg:  # FedPG-AP's trial 12 with the master's step as its one step size, not measured for SVRPG
+  svrpg:  # FedPG-AP's trial 12 with the nodes' step as its one step size: tuning seed 100, 629.6 kbps (the master's step: 226.6)
     head: sigmoid  # the paper's head (Sec. V.A)
     credit: factored  # FedPG-AP's study's estimator
-    learning_rate: 0.00034730010921729573  # FedPG-AP's master's: study fedpg-ap-sigmoid-factored-paper, trial 12 (SVRPG has no nodes' step)
+    learning_rate: 0.04870592995720526  # FedPG-AP's nodes': study fedpg-ap-sigmoid-factored-paper, trial 12; chosen over the master's in a pilot on tuning seed 100
     gamma: 0.9  # FedPG-AP's: study fedpg-ap-sigmoid-factored-paper, trial 12
     iw_clip: null  # FedPG-AP's: study fedpg-ap-sigmoid-factored-paper, trial 12 (no truncation)
     adam_beta1: 0.5  # FedPG-AP's: study fedpg-ap-sigmoid-factored-paper, trial 12

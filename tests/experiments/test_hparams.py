@@ -48,7 +48,8 @@ def test_tuned_is_the_joint_credit_studys_best_trial():
 
 def test_tuned_factored_is_the_factored_studys_best_trial():
     """`tuned-factored` (the default with --credit factored): FedPG-AP's entry is trial 12 of the
-    factored study, separate steps; SVRPG takes the master's step as its one step size."""
+    factored study, separate steps; SVRPG takes the nodes' step as its one step size (a pilot on
+    tuning seed 100 chose it over the master's)."""
     assert hp.default_name("factored") == "tuned-factored"
     settings = hp.settings_for(hp.load("tuned-factored"), "paper")
     spec = RunSpec.from_budget("fedpg-ap", "paper", **settings["fedpg-ap"])
@@ -60,8 +61,12 @@ def test_tuned_factored_is_the_factored_studys_best_trial():
     assert (spec.output_activation, spec.credit) == ("sigmoid", "factored")
     assert spec.local_learning_rate == pytest.approx(0.048706, rel=1e-4)
     assert all(settings[m] == settings["fedpg-ap"] for m in ("fedpg-np", "fedpg-fp"))
-    master_only = {k: v for k, v in settings["fedpg-ap"].items() if k != "local_learning_rate"}
-    assert settings["svrpg"] == master_only
+    ap = settings["fedpg-ap"]
+    one_step = {k: v for k, v in ap.items() if k != "local_learning_rate"}
+    assert settings["svrpg"] == {**one_step, "learning_rate": ap["local_learning_rate"]}
+    pilot = ROOT / "results" / "tuning" / "pilots" / "svrpg-factored-step"
+    chosen = read_run_config(pilot / "nodes" / "train" / "svrpg_seed100")
+    assert chosen.learning_rate == settings["svrpg"]["learning_rate"] and chosen.seed == 100
 
 
 @pytest.mark.parametrize("budget", list(BUDGETS))
