@@ -5,6 +5,7 @@ from __future__ import annotations
 import pytest
 
 from sb3_fed import cli
+from sb3_fed.experiments import hparams as hp
 from sb3_fed.experiments.grid import RunSpec
 
 
@@ -15,9 +16,12 @@ def _spec(*flags: str) -> RunSpec:
 
 def test_train_defaults_to_the_tuned_file_at_the_paper_budget():
     spec = _spec()
-    assert (spec.output_activation, spec.learning_rate, spec.credit) == ("sigmoid", 0.01, "joint")
+    tuned = hp.settings_for(hp.load("tuned"), "paper")["fedpg-ap"]
+    assert (spec.output_activation, spec.credit) == ("sigmoid", "joint")
+    assert (spec.learning_rate, spec.gamma, spec.iw_clip) == (tuned["learning_rate"], 0.995, None)
     factored = _spec("--credit", "factored")
     assert (factored.output_activation, factored.credit) == ("sigmoid", "factored")
+    assert factored.local_learning_rate == pytest.approx(0.048706, rel=1e-4)
 
 
 def test_untuned_is_the_stored_grid():
