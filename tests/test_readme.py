@@ -137,6 +137,33 @@ def test_the_readme_is_a_front_page():
     assert "100 fresh environments" in text and "deterministic policies" in text
 
 
+def _stored_rate(folder: str, policy: str) -> float:
+    """The validated rate over all nodes of ``policy`` in a committed grid's ``validation/summary.csv``."""
+    import csv
+
+    with open(ROOT / "results" / folder / "validation" / "summary.csv", newline="") as handle:
+        (row,) = [r for r in csv.DictReader(handle) if r["policy"] == policy and r["node"] == "all"]
+    return float(row["mean_rate_kbps"])
+
+
+def test_the_result_table_is_the_committed_validations():
+    """Every measured row of the README's table is the committed validation it names, to 0.1 kbps."""
+    (table,) = re.findall(
+        r"\| policy \| mean rate \(kbps\) \|\n\|---\|---:\|\n((?:\|.*\|\n)+)", README.read_text()
+    )
+    rows = dict(re.findall(r"\| (.+?) \| (?:about )?([\d,.]+) \|", table))
+    stored = {
+        "random actions": _stored_rate("paper", "random"),
+        "the default `tuned`": _stored_rate("paper-tuned", "fedpg-ap"),
+        "options beyond the paper": _stored_rate("paper-beyond-offset", "fedpg-ap"),
+        "aligned-hover": _stored_rate("paper", "aligned-hover"),
+        "CSI oracle": _stored_rate("paper", "csi-oracle"),
+    }
+    for needle, rate in stored.items():
+        (value,) = [v for label, v in rows.items() if needle in label]
+        assert float(value.replace(",", "")) == pytest.approx(rate, abs=0.05), needle
+
+
 @pytest.mark.parametrize(
     "path", [*sorted(str(p.relative_to(ROOT)) for p in ROOT.glob("docs/**/*.md")), "README.md"]
 )
