@@ -22,17 +22,29 @@ def test_shipped_files_load(name):
     assert set(data[hp.ENV_ID]) <= set(METHODS)
 
 
+#: a run's identity: a shipped entry is its trial's run but for these (and the tuner's thresholds)
+RUN_IDENTITY = ("experiment", "group", "label", "seed", "federation_seed", "threshold_mode", "thresholds")
+
+
+def _stored_trial_spec(method: str, settings: dict, study: str, trial: int, group: str) -> RunSpec:
+    """``settings`` as a run of ``method``, checked to be trial ``trial`` of ``study``: the study's
+    best, and its seed-100 run's stored config but for the run's identity."""
+    spec = RunSpec.from_budget(method, "paper", **settings)
+    folder = ROOT / "results" / "tuning" / study
+    assert json.loads((folder / "study.json").read_text())["best_trial"] == trial
+    stored = read_run_config(folder / f"{group}_seed100")
+    assert stored.replace(**{key: getattr(spec, key) for key in RUN_IDENTITY}) == spec
+    return spec
+
+
 def test_tuned_is_the_joint_credit_studys_best_trial():
     """`tuned` (the default of train and run): FedPG-AP's entry is trial 13 of the paper estimator's
     study, its stored run's settings; the other native methods take the same values."""
     settings = hp.settings_for(hp.load("tuned"), "paper")
     assert set(settings) == {"fedpg-ap", "fedpg-np", "fedpg-fp", "svrpg"}
-    spec = RunSpec.from_budget("fedpg-ap", "paper", **settings["fedpg-ap"])
-    folder = ROOT / "results" / "tuning" / "fedpg-ap-sigmoid-joint-paper"
-    assert json.loads((folder / "study.json").read_text())["best_trial"] == 13
-    stored = read_run_config(folder / "trial0013_seed100")
-    identity = ("experiment", "group", "label", "seed", "federation_seed", "threshold_mode", "thresholds")
-    assert stored.replace(**{key: getattr(spec, key) for key in identity}) == spec
+    spec = _stored_trial_spec(
+        "fedpg-ap", settings["fedpg-ap"], "fedpg-ap-sigmoid-joint-paper", 13, "trial0013"
+    )
     assert (spec.output_activation, spec.credit, spec.iw_clip) == ("sigmoid", "joint", None)
     assert spec.learning_rate == pytest.approx(0.026889, rel=1e-4) and spec.local_learning_rate is None
     # tied steps, so SVRPG (one step size) takes FedPG-AP's entry as it is
@@ -52,12 +64,8 @@ def test_tuned_factored_is_the_factored_studys_best_trial():
     tuning seed 100 chose it over the master's)."""
     assert hp.default_name("factored") == "tuned-factored"
     settings = hp.settings_for(hp.load("tuned-factored"), "paper")
-    spec = RunSpec.from_budget("fedpg-ap", "paper", **settings["fedpg-ap"])
-    folder = ROOT / "results" / "tuning" / "fedpg-ap-sigmoid-factored-paper"
-    assert json.loads((folder / "study.json").read_text())["best_trial"] == 12
-    stored = read_run_config(folder / "trial0012_seed100")
-    identity = ("experiment", "group", "label", "seed", "federation_seed", "threshold_mode", "thresholds")
-    assert stored.replace(**{key: getattr(spec, key) for key in identity}) == spec
+    study = "fedpg-ap-sigmoid-factored-paper"
+    spec = _stored_trial_spec("fedpg-ap", settings["fedpg-ap"], study, 12, "trial0012")
     assert (spec.output_activation, spec.credit) == ("sigmoid", "factored")
     assert spec.local_learning_rate == pytest.approx(0.048706, rel=1e-4)
     assert all(settings[m] == settings["fedpg-ap"] for m in ("fedpg-np", "fedpg-fp"))
@@ -330,13 +338,7 @@ def test_tuned_beyond_paper_learner_entry_is_its_studys_best_trial(
     method, study, trial, group, learning_rate
 ):
     settings = hp.settings_for(hp.load("tuned-beyond-paper"), "paper")[method]
-    spec = RunSpec.from_budget(method, "paper", **settings)
-    folder = ROOT / "results" / "tuning" / study
-    assert json.loads((folder / "study.json").read_text())["best_trial"] == trial
-    stored = read_run_config(folder / f"{group}_seed100")
-    # the run's identity, seeds and the tuner's threshold mode aside, the entry is the trial's run
-    identity = ("experiment", "group", "label", "seed", "federation_seed", "threshold_mode", "thresholds")
-    assert stored.replace(**{key: getattr(spec, key) for key in identity}) == spec
-    assert stored.local_learner_kwargs["learning_rate"] == pytest.approx(learning_rate, rel=1e-4)
+    spec = _stored_trial_spec(method, settings, study, trial, group)
+    assert spec.local_learner_kwargs["learning_rate"] == pytest.approx(learning_rate, rel=1e-4)
     pinned = hp.settings_for(hp.load(ROOT / "results" / "paper-beyond-offset" / "hparams.yml"), "paper")
     assert pinned[method] == settings  # the local learners' grid runs on the same entry
