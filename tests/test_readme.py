@@ -127,30 +127,36 @@ def test_the_federated_quickstart_runs_as_written(tmp_path, monkeypatch):
     assert namespace["model"].learning_rate == 1e-3  # the constructor's own default: untuned
 
 
+def _result_table(text: str) -> str:
+    """The rows of the README's result table (policy, mean rate in kbps)."""
+    (table,) = re.findall(r"\| policy \| mean rate \(kbps\) \|\n\|---\|---:\|\n((?:\|.*\|\n)+)", text)
+    return table
+
+
 def test_the_readme_is_a_front_page():
     text = README.read_text()
     assert len(text.splitlines()) <= 125
     assert "DESIGN.md" not in text and 'arxiv.org/"' not in text
     # the result table: six rows, one unit, one named protocol
-    (table,) = re.findall(r"\| policy \| mean rate \(kbps\) \|\n\|---\|---:\|\n((?:\|.*\|\n)+)", text)
-    assert len(table.strip().splitlines()) == 6
+    assert len(_result_table(text).strip().splitlines()) == 6
     assert "100 fresh environments" in text and "deterministic policies" in text
 
 
 def _stored_rate(folder: str, policy: str) -> float:
     """The validated rate over all nodes of ``policy`` in a committed grid's ``validation/summary.csv``."""
-    import csv
+    from sb3_fed.experiments.figures import validation_summary
 
-    with open(ROOT / "results" / folder / "validation" / "summary.csv", newline="") as handle:
-        (row,) = [r for r in csv.DictReader(handle) if r["policy"] == policy and r["node"] == "all"]
-    return float(row["mean_rate_kbps"])
+    (row,) = [
+        r
+        for r in validation_summary(ROOT / "results" / folder)
+        if r["policy"] == policy and r["node"] == "all"
+    ]
+    return row["mean_rate_kbps"]
 
 
 def test_the_result_table_is_the_committed_validations():
-    """Every measured row of the README's table is the committed validation it names, to 0.1 kbps."""
-    (table,) = re.findall(
-        r"\| policy \| mean rate \(kbps\) \|\n\|---\|---:\|\n((?:\|.*\|\n)+)", README.read_text()
-    )
+    """Every measured row of the README's table is the committed validation it names, to its printed digit."""
+    table = _result_table(README.read_text())
     rows = dict(re.findall(r"\| (.+?) \| (?:about )?([\d,.]+) \|", table))
     stored = {
         "random actions": _stored_rate("paper", "random"),
